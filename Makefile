@@ -39,3 +39,9 @@ clean:
 .PHONY: bench
 bench: setup
 	$(PY) -m bench.solver $(ARGS)
+
+# Soak: the full stack in lockstep for >= 10 simulated minutes, each service's RSS sampled (runs/soak/soak.json,
+# soak.png); fails if a service grew >= 10 % after warm-up or crashed.  make soak ARGS="--quick" (1 minute)
+.PHONY: soak
+soak: setup
+	$(PY) -m bench.soak $(ARGS)

@@ -6,6 +6,8 @@ returns the ``RobotCommand`` (and the ``Plan``) to publish. It never returns an 
 - no task hierarchy yet, a rejected input (tracks, obstacles, hierarchy) or a failing core step:
   a **hold** — a synchronized stop from the measured velocity, within the deceleration limits
   (the core then starts cold on the next solve);
+- human tracks stamped more than ``tracks_max_age_s`` before the robot state (the tracker is down or
+  frozen): a hold too — the robot does not drive on where people were;
 - a robot state that cannot be used: nothing (no command can be planned from it; the driver's
   watchdog stops the robot).
 
@@ -30,6 +32,10 @@ from sm2ith.tasks import ArmPostureTask, BasePathTask, BasePositionTask, EEPosit
 from sm2ith.validation import InvalidInput
 
 log = logging.getLogger("sm2ith.controller")
+
+#: Tracks older than this (vs the robot state) are not planned with: the robot holds. The tracker runs at
+#: the mocap rate (50 Hz real time, every tick in lockstep), so 0.5 s is many missed frames.
+DEFAULT_TRACKS_MAX_AGE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -67,8 +73,11 @@ class PlannerCounters:
 class Planner:
     """The core controller for one robot and method, fed with wire messages (see the module docstring)."""
 
-    def __init__(self, config: ControllerConfig) -> None:
+    def __init__(self, config: ControllerConfig, tracks_max_age_s: float = DEFAULT_TRACKS_MAX_AGE_S) -> None:
+        if not tracks_max_age_s > 0:
+            raise ValueError(f"tracks_max_age_s must be > 0, got {tracks_max_age_s!r}")
         self.config = config
+        self.tracks_max_age_ns = round(tracks_max_age_s * 1e9)
         self.robot = robots.get_robot(config.robot)
         self.core = Controller(config, robot=self.robot)
         self.counters = PlannerCounters()
@@ -138,6 +147,10 @@ class Planner:
             self.counters.rejected += 1
             return StepResult(None, held=f"robot state rejected: {exc}")
         source = "tracks"
+        if inputs.tracks is not None and inputs.state.stamp_ns - inputs.tracks.stamp_ns > self.tracks_max_age_ns:
+            age_s = (inputs.state.stamp_ns - inputs.tracks.stamp_ns) * 1e-9
+            return self.hold(inputs.state, stamp_ns, f"human tracks are {age_s:.2f} s older than the robot state "
+                             f"(limit {self.tracks_max_age_ns * 1e-9:g} s): tracker down?", source)  # fmt: skip
         try:
             humans = humans_input(inputs.tracks, inputs.predictions, state.q[:2], c.max_humans, c.validation)
             source = humans.source

@@ -14,7 +14,7 @@ from schemas import HumanPredictions, HumanTracks, Plan, RobotCommand, RobotStat
 from schemas import WorldClock
 from services.controller import __doc__ as CONTROLLER_DOC
 from services.controller.inputs import InputBook
-from services.controller.planner import Planner, StepInputs, StepResult
+from services.controller.planner import DEFAULT_TRACKS_MAX_AGE_S, Planner, StepInputs, StepResult
 from services.driver.scene import SceneError, robot_section
 from services.runtime import Node, Topic, run_node, service_parser
 from services.runtime.cli import non_negative_float, non_negative_int, positive_float, positive_int
@@ -267,7 +267,7 @@ def resolve_robot_name(args: argparse.Namespace) -> str:
 def serve(node: Node, args: argparse.Namespace) -> int:
     try:
         config = controller_config(args, resolve_robot_name(args))
-        planner = Planner(config)
+        planner = Planner(config, tracks_max_age_s=args.tracks_max_age_s)
     except (SceneError, ValueError) as exc:
         node.log.error("cannot start the controller: %s", exc)
         return EXIT_BAD_INPUT
@@ -335,6 +335,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep: wall s to wait for a live predictor's answer, then constant velocity (0.5)")
     w.add_argument("--realtime-prediction-wait-s", type=non_negative_float, default=0.02,
                    help="real time: the same, s (default 0.02)")  # fmt: skip
+    w.add_argument("--tracks-max-age-s", type=positive_float, default=DEFAULT_TRACKS_MAX_AGE_S,
+                   help="hold the robot while the newest human tracks are older than this vs the robot state, s "
+                        f"(default {DEFAULT_TRACKS_MAX_AGE_S:g}): it does not drive on where people were")
     w.add_argument("--state-max-age-s", type=positive_float, default=0.3,
                    help="real time: no command from a state older than this, s of the node clock (0.3)")
     return parser

@@ -5,6 +5,9 @@ Backends: ``sim`` integrates the robot model, driven by the world's ``WorldClock
 0.1 s control period per tick, in 10 ms substeps); ``stretch`` (hello-robot-stretch-body) and
 ``ridgeback_ur10`` (ur-rtde + the base's ROS 2 ``cmd_vel`` over Zenoh) drive real hardware on wall
 time and fail at start with a clear message where the package or the hardware is missing.
+A ``sim`` driver (re)started while the world is past t = 0 resumes the simulated robot, at rest, at
+the configuration of the world's ``world/ground_truth`` (the plant is the simulated robot itself;
+the scene's start pose would teleport it), publishing nothing until then.
 
 Commands are validated at the boundary (robot name, row widths, finite values, stale or future
 stamps, order): a rejected command is counted, logged and never applied. The watchdog brings the

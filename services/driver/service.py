@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 import robots
-from schemas import HumanDetections, HumanTracks, RobotCommand, RobotState, SafetyStatus, WorldClock
+from schemas import HumanDetections, HumanTracks, RobotCommand, RobotState, SafetyStatus, WorldClock, WorldGroundTruth
 from services.driver import __doc__ as DRIVER_DOC
 from services.driver.backends import BACKENDS, HARDWARE_ROBOT, BackendUnavailable, SimBackend
 from services.driver.commands import CommandRejected
@@ -112,6 +112,10 @@ class DriverService:
         self._last_safety = ""
         self.gate: LockstepGate[WorldClock] = LockstepGate()
         self._tick_lock = threading.Lock()  # ticks come from the clock callback, the command callback and a timer
+        # sim: a driver joining a world already past t = 0 (a restart) resumes where the world has the robot
+        self._pose_lock = threading.Lock()
+        self.placed = not follow_world
+        self.awaiting_pose = False
 
     def on_command(self, msg: RobotCommand) -> None:
         now = None if self.follow_world else self.node.clock.now_ns()
@@ -135,12 +139,44 @@ class DriverService:
             self.reject_log.log(logging.WARNING, "detections", f"ignored HumanDetections seq {msg.seq}: {exc}")
 
     def on_world_clock(self, msg: WorldClock) -> None:
+        if self._waiting_for_pose(msg):
+            return
         ready = self.gate.on_tick(msg.sim_time_ns, msg, msg.lockstep)
         if not ready:  # held until the command answering the previous tick arrives (see services.driver.lockstep)
             timer = threading.Timer(self.gate.hold_s, lambda: self._process(self.gate.expire()))
             timer.daemon = True
             timer.start()
         self._process(ready)
+
+    def _waiting_for_pose(self, tick: WorldClock) -> bool:
+        """True while this sim driver, whose first tick finds the world past t = 0 (it was restarted),
+        holds its ticks until the world's ground truth says where the robot is: the plant must resume
+        there, not at the start pose (see :meth:`on_ground_truth`)."""
+        with self._pose_lock:
+            if self.placed:
+                return False
+            if tick.sim_time_ns == 0:  # started with the world: the start pose is right
+                self.placed = True
+                return False
+            if not self.awaiting_pose:
+                self.awaiting_pose = True
+                self.node.log.warning("joined a running world at t = %.2f s: holding ticks until its ground truth "
+                                      "gives the robot's configuration", tick.sim_time_ns / NS_PER_S)  # fmt: skip
+            return True
+
+    def on_ground_truth(self, msg: WorldGroundTruth) -> None:
+        """Sim: resume the plant (at rest) at the world's ``robot_q`` once, if :meth:`_waiting_for_pose`."""
+        with self._pose_lock:
+            if self.placed or not self.awaiting_pose:
+                return
+            try:
+                self.driver.backend.place(msg.robot_q)
+            except ValueError as exc:
+                self.reject_log.log(logging.WARNING, "ground_truth", f"cannot resume from the ground truth: {exc}")
+                return
+            self.placed, self.awaiting_pose = True, False
+        self.node.log.warning("resumed the robot at rest at q = %s (the world's ground truth at t = %.2f s)",
+                              np.round(msg.robot_q, 3).tolist(), msg.sim_time_ns / NS_PER_S)  # fmt: skip
 
     def _process(self, ticks: list[WorldClock]) -> None:
         for msg in ticks:
@@ -195,6 +231,7 @@ def drive(node: Node, args: argparse.Namespace) -> int:
         node.log.warning("separation monitor OFF (--no-safety-monitor): humans are not monitored by the driver")
     if follow_world:
         node.subscribe(WorldClock, service.on_world_clock, max_age_s=None, max_future_s=None)
+        node.subscribe(WorldGroundTruth, service.on_ground_truth, max_age_s=None, max_future_s=None)
         source = "the world's clock"
     else:
         node.periodic(1.0 / args.rate_hz, service.on_timer, "tick")
@@ -217,6 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = service_parser(
         SERVICE, DRIVER_DOC,
         inputs=[Topic(RobotCommand), Topic(WorldClock, note="sim backend: the ticks it integrates to"),
+                Topic(WorldGroundTruth, note="sim backend, restarted: the robot's configuration to resume at"),
                 Topic(HumanTracks, note="safety monitor"), Topic(HumanDetections, note="safety monitor")],
         outputs=[Topic(RobotState), Topic(SafetyStatus, note="on change and every --status-period-s")],
     )  # fmt: skip

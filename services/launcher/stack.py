@@ -216,6 +216,7 @@ class Stack:
         except OSError as exc:
             raise LaunchError(f"{spec.name}: cannot run {spec.argv[0]!r}: {exc.strerror}") from None
         child.proc, child.stopping, child.handled, child.next_restart = proc, False, False, None
+        child.failed = False  # running again (e.g. started by hand after it failed): no longer failed for good
         child.starts += 1
         child.reader = threading.Thread(target=self._pump, args=(child, proc), name=f"out-{spec.name}", daemon=True)
         child.reader.start()

@@ -7,6 +7,7 @@ import sys
 import threading
 from collections import Counter
 from collections.abc import Sequence
+from dataclasses import replace
 
 from schemas import (
     DecodeError,
@@ -27,10 +28,12 @@ from schemas import (
 from services.recorder.reading import RecordingError, read_messages
 from services.recorder.selection import ALL_KEYS, KeySelection
 from services.runtime import Node, Topic, run_node, service_parser
-from services.runtime.cli import positive_int, setup_logging
+from services.runtime.cli import positive_float, positive_int, setup_logging
 from services.viz import __doc__ as VIZ_DOC
 from services.viz.logger import DEFAULT_QUEUE, VizLogger
-from services.viz.sinks import SinkOptions, close_recording, open_recording
+from services.viz.sinks import (
+    DEFAULT_ROTATE_MB, FileRotation, SinkOptions, close_recording, open_recording, unused_path,
+)
 
 SERVICE = "viz"
 #: What the viz subscribes to (heartbeats of every service: ``status/*``).
@@ -58,6 +61,10 @@ def _sink_options(args: argparse.Namespace) -> SinkOptions:
 def live_parser() -> argparse.ArgumentParser:
     parser = service_parser(SERVICE, VIZ_DOC, inputs=[Topic(m) for m in DRAWN] + [Topic(ServiceHeartbeat, "*")])
     _add_sink_options(parser)
+    parser.add_argument("--rotate-mb", type=positive_float, default=DEFAULT_ROTATE_MB,
+                        help=f"--save alone: continue in FILE.1.rrd, FILE.2.rrd... once a part holds this many MB "
+                             f"(default {DEFAULT_ROTATE_MB:g}; bounds the memory of a long session — Rerun keeps a "
+                             "per-chunk index until a file is closed); the parts are one recording")  # fmt: skip
     parser.add_argument("--queue", type=positive_int, default=DEFAULT_QUEUE,
                         help=f"messages buffered for drawing (default {DEFAULT_QUEUE}); "
                              "overflow is dropped and counted")  # fmt: skip
@@ -65,12 +72,23 @@ def live_parser() -> argparse.ArgumentParser:
 
 
 def serve(node: Node, args: argparse.Namespace) -> int:
+    options = _sink_options(args)
+    free = unused_path(options.save) if options.save else None
+    if free != options.save:  # restarted: keep the recording of the process before
+        node.log.warning("%s exists (written before a restart?): recording to %s instead", options.save, free)
+        options = replace(options, save=free)
+    name = f"{node.robot_id} live"
     try:
-        recording = open_recording(_sink_options(args), recording_name=f"{node.robot_id} live")
+        recording = open_recording(options, recording_name=name)
     except (ValueError, RuntimeError, OSError) as exc:
         node.log.error("cannot open the Rerun recording: %s", exc)
         return 2
-    viz = VizLogger(recording, queue_size=args.queue)
+    rotation = None
+    if options.save and options == SinkOptions(save=options.save):  # the file is the only sink
+        rotation = FileRotation(recording, options.save, args.rotate_mb, recording_name=name)
+    elif options.save:
+        node.log.info("the file %s is not cut into parts (--rotate-mb needs --save as the only sink)", options.save)
+    viz = VizLogger(recording, queue_size=args.queue, after_log=rotation.after_log if rotation else None)
     viz.start()
     for model in DRAWN:
         node.subscribe(model, viz.submit)

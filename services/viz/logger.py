@@ -12,6 +12,7 @@ import queue
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 
 import rerun as rr
 
@@ -31,8 +32,9 @@ class VizLogger:
     """``submit(msg)`` from any thread; ``log_message(msg)`` on the calling thread (offline use)."""
 
     def __init__(self, recording: rr.RecordingStream, converter: SceneConverter | None = None,
-                 queue_size: int = DEFAULT_QUEUE) -> None:  # fmt: skip
+                 queue_size: int = DEFAULT_QUEUE, after_log: Callable[[], None] | None = None) -> None:  # fmt: skip
         self.recording = recording
+        self.after_log = after_log  # e.g. a file rotation's check, on the logging thread
         self.converter = converter or SceneConverter()
         self.times = TimeMapper()
         self.logged: Counter[str] = Counter()
@@ -84,6 +86,11 @@ class VizLogger:
             if msg is _STOP:
                 return
             self.log_message(msg)
+            if self.after_log is not None:
+                try:
+                    self.after_log()
+                except Exception as exc:  # noqa: BLE001 - e.g. a full disk: drawing goes on, the problem is logged
+                    self._error_log.log(logging.ERROR, "after_log", f"after logging: {exc!r}")
 
     def stop(self, timeout_s: float = 10.0) -> None:
         """Log what is queued, then stop the thread."""
@@ -99,6 +106,7 @@ class VizLogger:
     def status(self) -> tuple[str, str]:
         with self._lock:
             total = sum(self.logged.values())
-            detail = f"logged {total} messages, dropped {self.dropped} (queue full), draw errors {self.errors}"
+            detail = (f"logged {total} messages, queued {self._queue.qsize()}, dropped {self.dropped} (queue full), "
+                      f"draw errors {self.errors}")
             degraded = time.monotonic() - self._last_problem < DEGRADED_FOR_S
         return ("degraded" if degraded else "running"), detail

@@ -16,6 +16,8 @@ log = logging.getLogger(__name__)
 
 APPLICATION_ID = "sm2ith"
 DEFAULT_VIEWER_PORT = 9876
+#: Size of a ``--save`` part before the next one starts (see :class:`FileRotation`), MB.
+DEFAULT_ROTATE_MB = 20.0
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,17 @@ class SinkOptions:
             parent = Path(self.save).resolve().parent
             if not parent.is_dir():
                 raise ValueError(f"--save {self.save!r}: directory {parent} does not exist")
+
+
+def unused_path(path: str) -> str:
+    """``path`` if nothing is there yet, else ``<stem>.<n><suffix>`` with the first free ``n`` (from 1):
+    a restarted viz must not truncate the recording of the process before it."""
+    target = Path(path)
+    n = 1
+    while target.exists():
+        target = Path(path).with_name(f"{Path(path).stem}.{n}{Path(path).suffix}")
+        n += 1
+    return str(target)
 
 
 def open_recording(options: SinkOptions, recording_name: str | None = None) -> rr.RecordingStream:
@@ -85,3 +98,48 @@ def close_recording(recording: rr.RecordingStream) -> None:
         log.warning("not everything reached the viewer: %s", exc)
     finally:
         recording.disconnect()
+
+
+class FileRotation:
+    """Cuts a ``--save`` file into parts of about ``max_mb``: ``viz.rrd``, ``viz.1.rrd``, ``viz.2.rrd``...
+
+    A Rerun file sink keeps an index entry for every chunk it wrote until the file is closed (the
+    footer's manifest): memory grows with the file (measured: +58 MB for a 68 MB file over a 10 minute
+    soak). Closing a part and opening the next bounds it. The parts are one recording (one recording
+    id), so ``rerun viz*.rrd`` shows the session whole; each part is a complete file with its footer.
+    Only for a recording whose one sink is the file (replacing the sinks would rebind a served viewer).
+    """
+
+    def __init__(self, recording: rr.RecordingStream, path: str, max_mb: float, recording_name: str | None = None,
+                 check_every: int = 200) -> None:  # fmt: skip
+        if not max_mb > 0:
+            raise ValueError(f"max_mb must be > 0, got {max_mb!r}")
+        self.recording, self.path, self.recording_name = recording, path, recording_name
+        self.max_bytes = int(max_mb * 1e6)
+        self.check_every = check_every
+        self.parts = [path]
+        self._since_check = 0
+
+    def after_log(self) -> None:
+        """Called after each logged message (on the logging thread): every ``check_every``, cut if full."""
+        self._since_check += 1
+        if self._since_check < self.check_every:
+            return
+        self._since_check = 0
+        try:
+            size = os.path.getsize(self.path)
+        except OSError:
+            return
+        if size >= self.max_bytes:
+            self.rotate()
+
+    def rotate(self) -> str:
+        """Close the current part (its footer is written) and continue in the next free ``<stem>.<n>.rrd``."""
+        self.recording.flush(timeout_sec=CLOSE_TIMEOUT_S)
+        self.path = unused_path(self.parts[0])
+        self.recording.set_sinks(rr.FileSink(self.path), default_blueprint=default_blueprint())
+        if self.recording_name:
+            self.recording.send_recording_name(self.recording_name)
+        self.parts.append(self.path)
+        log.info("Rerun recording continues in %s (part %d)", self.path, len(self.parts))
+        return self.path

@@ -35,6 +35,15 @@ class SimBackend:
     def nu(self) -> np.ndarray:
         return self.x[self.robot.nq :].copy()
 
+    def place(self, q) -> None:
+        """Put the plant at ``q``, at rest (a restarted driver resuming where the world has the robot)."""
+        q = require_width(q, self.robot.nq, f"{self.robot.name} configuration")
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"{self.robot.name} configuration: non-finite value in {q.tolist()}")
+        self.x = np.concatenate([q, np.zeros(self.robot.nv)])
+        self.target = np.zeros(self.robot.nv)
+        self.last_u = np.zeros(self.robot.nv)
+
     def read_state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.q, self.nu
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -26,8 +25,9 @@ from session_kit import (  # noqa: E402,F401 (services is a fixture)
     stop_service,
 )
 
+from tests.services.viz.rrd_kit import entity_rows  # noqa: E402
+
 pytestmark = pytest.mark.timeout(120)
-RERUN = Path(sys.executable).with_name("rerun")
 PROBE = "sm2ith/r1/mission/events"  # a key the viz subscribes to (the invalid probe is rejected)
 DRAWN_ENTITIES = ("/world/plan/base", "/world/plan/ee", "/world/plan/humans", "/world/humans/predictions",
                   "/world/humans/tracks", "/world/humans/covariance", "/world/humans/intimate_space",
@@ -35,20 +35,9 @@ DRAWN_ENTITIES = ("/world/plan/base", "/world/plan/ee", "/world/plan/humans", "/
                   "/plots/iterations/total", "/plots/status/solve")  # fmt: skip
 
 
-def _rerun(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(RERUN), *args], capture_output=True, text=True, timeout=60)
-
-
-def _entity_rows(rrd: Path) -> Counter:
-    """Rows logged per entity path, from ``rerun rrd print``."""
-    verified = _rerun("rrd", "verify", str(rrd))
-    assert verified.returncode == 0, verified.stdout + verified.stderr
-    printed = _rerun("rrd", "print", str(rrd))
-    assert printed.returncode == 0, printed.stderr
-    rows: Counter = Counter()
-    for match in re.finditer(r"with (\d+) rows \([^)]*\) - (/\S+) - data columns", printed.stdout):
-        rows[match.group(2)] += int(match.group(1))
-    return rows
+def _logged(detail: str) -> int:
+    found = re.search(r"logged (\d+) messages", detail)
+    return int(found.group(1)) if found else -1
 
 
 def test_live_viz_writes_a_valid_rrd_with_plans_and_predictions(router_process, client_config, services, tmp_path):
@@ -62,13 +51,15 @@ def test_live_viz_writes_a_valid_rrd_with_plans_and_predictions(router_process, 
         published = Publisher(node).put_all(synthetic_session(steps=steps))
         watch.wait(lambda hb: all(hb.rx_ok.get(k, 0) >= n for k, n in published.items() if "/clock" not in k
                                   and "/robot/command" not in k), 20, proc)  # fmt: skip
-        # Drained: everything it accepted (heartbeats included) has been drawn.
-        hb = watch.wait(lambda hb: f"logged {sum(hb.rx_ok.values())} " in hb.detail, 10, proc)
+        # Drained: its queue is empty and it has drawn at least every non-heartbeat message it accepted
+        # (heartbeats keep arriving, so the total drawn lags the total received by the ones in flight).
+        hb = watch.wait(lambda hb: "queued 0," in hb.detail and _logged(hb.detail) >= sum(
+            n for k, n in hb.rx_ok.items() if "/status/" not in k), 10, proc)
     code, out = stop_service(proc)
     assert code == 0, out
     assert "dropped 0" in hb.detail and "draw errors 0" in hb.detail, hb.detail
 
-    rows = _entity_rows(rrd)
+    rows = entity_rows(rrd)
     for entity in DRAWN_ENTITIES:
         assert rows[entity] >= 1, (entity, sorted(rows))
     assert rows["/world/plan/base"] == steps and rows["/world/humans/predictions"] == steps
@@ -85,7 +76,7 @@ def test_convert_draws_a_recording_offline(tmp_path):
                           capture_output=True, text=True, timeout=60, cwd=REPO)  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
     assert "skipped invalid: {'sm2ith/r1/controller/plan': 1}" in done.stdout  # reported, not fatal
-    rows = _entity_rows(rrd)
+    rows = entity_rows(rrd)
     assert rows["/world/plan/base"] == 8 and rows["/world/humans/predictions"] == 8
     assert rows["/world/robot/spheres"] == 8
 
