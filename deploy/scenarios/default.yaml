@@ -24,8 +24,9 @@ vars:
   RATE: "1"              # real time: simulated seconds per wall second
   N: "10"                # controller horizon
   MAX_HUMANS: "2"        # people the controller plans with (nearest first)
-  HUMAN_MARGIN: "0.5"    # m the plan keeps beyond a person's cylinder (the driver's separation monitor stops
-                         # any approach closer than ~0.5 m: a smaller margin plans into its stops)
+  HUMAN_MARGIN: "0.5"    # m the plan keeps beyond a person's cylinder: the driver's separation monitor stops
+                         # any approach closer than its standstill distance, 1.6 (0.1 + age) + 0.21 m = 0.37 m
+                         # with fresh data, 0.50 m at 0.08 s old (the controller's own default: 0.54, one tick)
   GRACE_S: "30"          # lockstep: wall seconds the world waits for an answer before advancing degraded
   STEPS: "0"             # stop the world after this many control periods (0: no limit)
   RUN_DIR: runs/latest   # the session folder (set by `make run`)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -15,6 +16,7 @@ from schemas import WorldClock
 from services.controller import __doc__ as CONTROLLER_DOC
 from services.controller.inputs import InputBook
 from services.controller.planner import DEFAULT_TRACKS_MAX_AGE_S, Planner, StepInputs, StepResult
+from services.driver.safety_monitor import SeparationParameters
 from services.driver.scene import SceneError, robot_section
 from services.runtime import Node, Topic, run_node, service_parser
 from services.runtime.cli import non_negative_float, non_negative_int, positive_float, positive_int
@@ -240,12 +242,19 @@ class ControllerService:
         self.node.run_forever()
 
 
+def default_human_margin(dt: float) -> float:
+    """The plan's clearance to people when none is given: the driver's speed-and-separation standstill
+    distance (its default parameters) for human data one control period old, rounded up to the cm."""
+    return math.ceil(SeparationParameters().standstill_distance(data_age_s=dt) * 100) / 100
+
+
 def controller_config(args: argparse.Namespace, robot_name: str) -> ControllerConfig:
     """The core's configuration from the command line."""
     time_limit = args.time_limit_s or (LOCKSTEP_TIME_LIMIT_S if args.lockstep else REALTIME_TIME_LIMIT_S)
     human_model = None if abs(args.dt - HumanModelParams().dt) < 1e-12 else HumanModelParams(dt=args.dt)
     defaults = ControllerConfig()
-    safety = defaults.safety if args.human_margin is None else replace(defaults.safety, human_margin=args.human_margin)
+    margin = default_human_margin(args.dt) if args.human_margin is None else args.human_margin
+    safety = replace(defaults.safety, human_margin=margin)
     return ControllerConfig(robot=robot_name, method=args.method, N=args.N, dt=args.dt, max_humans=args.max_humans,
                             max_obstacles=args.max_obstacles, backend=args.backend, time_limit=time_limit,
                             human_model=human_model, safety=safety)  # fmt: skip
@@ -314,8 +323,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--max-humans", type=non_negative_int, default=3, help="humans planned with, nearest first (3)")
     c.add_argument("--max-obstacles", type=non_negative_int, default=2, help="static obstacles planned with (2)")
     c.add_argument("--human-margin", type=non_negative_float, default=None,
-                   help=f"clearance the plan keeps beyond each person's cylinder, m (default "
-                        f"{ControllerConfig().safety.human_margin}); match the driver's separation monitor")
+                   help="clearance the plan keeps beyond each person's cylinder, m (default: the driver's "
+                        "separation monitor's standstill distance for data one --dt old, 0.54 m at 0.1 s: the "
+                        "monitor stops any approach closer than that, so a smaller margin plans into its stops)")
     c.add_argument("--time-limit-s", type=positive_float, default=None,
                    help=f"solver wall-time budget per level, s (default: {REALTIME_TIME_LIMIT_S} in real time; "
                         f"{LOCKSTEP_TIME_LIMIT_S:g} in lockstep, where iterations bound each solve)")  # fmt: skip

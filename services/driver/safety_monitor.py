@@ -149,6 +149,14 @@ class SeparationParameters:
         """``Z_r + C``: the part of every ``S_p`` that depends on neither human nor robot speed."""
         return self.robot_uncertainty_m + self.intrusion_m
 
+    def standstill_distance(self, data_age_s: float) -> float:
+        """``S_p`` of a robot at rest next to a tracked person whose data is ``data_age_s`` old:
+        ``v_h (T_r + τ) + Z_d + Z_r + C`` with ``Z_d`` a raw detection's. The monitor stops any approach
+        closer than this, so the controller's plans keep at least this clearance (its ``--human-margin``
+        default) — otherwise plan and monitor fight at the margin."""
+        z_d = self.uncertainty_sigmas * self.detection_std_m
+        return self.human_speed * (self.reaction_time_s + data_age_s) + z_d + self.fixed_margin
+
 
 def protective_separation_distance(v_h: float, v_r: float, t_r: float, t_s: float, b: float, z_d: float,
                                    z_r: float, c: float) -> float:  # fmt: skip

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import signal
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -229,6 +231,22 @@ class FaultRun:
         self.observer.close()
 
 
+@contextmanager
+def patrol_under_faults(tmp_path: Path, legs: int) -> Iterator[tuple[Path, object, FaultRun]]:
+    """The full stack in real time (``RATE=1``, ``react``) on a patrol of ``legs`` legs, commands flowing:
+    ``(run_dir, stack, run)``; the stack is torn down on exit."""
+    run_dir = tmp_path / "run"
+    stack, port = full_stack(run_dir, without=(), SCENE=patrol_scene(tmp_path, legs=legs), MODE="realtime",
+                             METHOD="react", RATE="1")  # fmt: skip
+    with stack:
+        run = FaultRun(stack, port)
+        try:
+            assert run.observer.wait_for(lambda: run.commands_flow(0.0), 90), dump_logs(stack)
+            yield run_dir, stack, run
+        finally:
+            run.close()
+
+
 def check_no_collision(run: FaultRun, stack) -> SafetyLog:
     log = run.ground_truth_log()
     print(f"ground truth: {log.samples} samples, min clearance to the person {log.min_human:.3f} m, to obstacles "
@@ -240,21 +258,13 @@ def check_no_collision(run: FaultRun, stack) -> SafetyLog:
 
 @pytest.mark.slow
 def test_faults_on_the_control_chain_stop_the_robot_and_the_mission_still_completes(tmp_path):
-    run_dir = tmp_path / "run"
-    stack, port = full_stack(run_dir, without=(), SCENE=patrol_scene(tmp_path, legs=7), MODE="realtime",
-                             METHOD="react", RATE="1")  # fmt: skip
     started = time.monotonic()
-    with stack:
-        run = FaultRun(stack, port)
-        try:
-            assert run.observer.wait_for(lambda: run.commands_flow(0.0), 90), dump_logs(stack)
-            for name in ("controller", "predictor", "tracker", "driver", "router"):
-                for kind in FAULTS:
-                    run.inject(name, kind)
-            faults_done = time.monotonic()
-            code = stack.run(240)
-        finally:
-            run.close()
+    with patrol_under_faults(tmp_path, legs=7) as (run_dir, stack, run):
+        for name in ("controller", "predictor", "tracker", "driver", "router"):
+            for kind in FAULTS:
+                run.inject(name, kind)
+        faults_done = time.monotonic()
+        code = stack.run(240)
     summary = read_summary(run_dir)
     print(f"faults over {faults_done - started:.0f} s wall; mission {summary['mission_status']} "
           f"{summary['mission_reason']} in {summary['mission_time_s']} s; {time.monotonic() - started:.0f} s in all")
@@ -280,26 +290,18 @@ def test_faults_on_the_control_chain_stop_the_robot_and_the_mission_still_comple
 
 @pytest.mark.slow
 def test_faults_on_the_periphery_leave_the_control_chain_running_and_a_killed_sequencer_ends_the_run(tmp_path):
-    run_dir = tmp_path / "run"
-    stack, port = full_stack(run_dir, without=(), SCENE=patrol_scene(tmp_path, legs=30), MODE="realtime",
-                             METHOD="react", RATE="1")  # fmt: skip
     started = time.monotonic()
-    with stack:
-        run = FaultRun(stack, port)
-        try:
-            assert run.observer.wait_for(lambda: run.commands_flow(0.0), 90), dump_logs(stack)
-            for name in ("recorder", "viz", "evaluator"):
-                for kind in FAULTS:
-                    run.inject(name, kind)
-            run.inject("world", "stop")
-            run.inject("sequencer", "stop")
-            run.inject("sequencer", "restart")
-            missions = sum(1 for m in run.observer.messages(MissionEvent) if m.event == "started")
-            pid = stack.pid("sequencer")
-            stack.kill("sequencer", signal.SIGKILL)
-            code = stack.run(30)
-        finally:
-            run.close()
+    with patrol_under_faults(tmp_path, legs=30) as (run_dir, stack, run):
+        for name in ("recorder", "viz", "evaluator"):
+            for kind in FAULTS:
+                run.inject(name, kind)
+        run.inject("world", "stop")
+        run.inject("sequencer", "stop")
+        run.inject("sequencer", "restart")
+        missions = sum(1 for m in run.observer.messages(MissionEvent) if m.event == "started")
+        pid = stack.pid("sequencer")
+        stack.kill("sequencer", signal.SIGKILL)
+        code = stack.run(30)
     print(f"{time.monotonic() - started:.0f} s in all; run ended: {stack.exit_reason} (exit {code})")
     run.check_faults()
     for f in run.faults:  # the robot was commanded throughout (10 Hz nominal), except while time stood still

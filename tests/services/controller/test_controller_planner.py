@@ -55,3 +55,16 @@ def test_the_limit_must_be_positive():
     assert DEFAULT_TRACKS_MAX_AGE_S > 0
     with pytest.raises(ValueError, match="tracks_max_age_s"):
         Planner(ControllerConfig(robot=ROBOT.name), tracks_max_age_s=0.0)
+
+
+def test_the_default_margin_is_the_separation_monitors_standstill_distance():
+    from services.controller.service import build_parser, controller_config, default_human_margin
+    from services.driver.safety_monitor import SeparationParameters
+
+    standstill = SeparationParameters().standstill_distance(data_age_s=0.1)
+    assert standstill == pytest.approx(1.6 * 0.2 + 3.0348 * 0.03 + 0.02 + 0.1, abs=1e-3)  # 0.531 m
+    assert default_human_margin(0.1) == 0.54 and default_human_margin(0.1) >= standstill
+    args = build_parser().parse_args(["--robot", ROBOT.name, "--lockstep"])
+    assert controller_config(args, ROBOT.name).safety.human_margin == 0.54
+    args = build_parser().parse_args(["--robot", ROBOT.name, "--lockstep", "--human-margin", "0.2"])
+    assert controller_config(args, ROBOT.name).safety.human_margin == 0.2
