@@ -217,6 +217,91 @@ def plan(quick: bool, seeds: list[int] | None) -> list[dict]:
     return cases
 
 
+class _Shadowed:
+    """A controller for :func:`sim.run` that also steps ``shadows`` (other controllers) on the same inputs."""
+
+    def __init__(self, main: Controller, shadows: dict[str, Controller], record) -> None:
+        self.main, self.shadows, self.record = main, shadows, record
+        self.robot, self.config = main.robot, main.config
+
+    def reset(self) -> None:
+        self.main.reset()
+        for c in self.shadows.values():
+            c.reset()
+
+    def step(self, state, humans, obstacles, tasks):
+        out = self.main.step(state, humans, obstacles, tasks)
+        self.record(state, humans, out, {k: c.step(state, humans, obstacles, tasks) for k, c in self.shadows.items()})
+        return out
+
+
+def kkt_stages_study(robot, n_humans: int, N: int, stages: list[int], seeds: list[int], duration: float | None,
+                     backend: str = "sqp", warmup: int = 1, progress=None) -> dict:
+    """What limiting the ORCA-KKT block to K stages costs and saves.
+
+    The full-horizon controller drives the seeded scenario; a controller per K is stepped on the same
+    states (open loop, its own warm starts). Per K: step time (median / p95), the predicted human positions'
+    deviation from the full block's over the horizon (mean and max, m; present humans, steps where both
+    solved), and the first-stage human velocity's deviation from the exact ORCA QP (max, m/s)."""
+    from sm2ith.formulation import default_human_params, robot_footprint
+    from sm2ith.humans import orca_rollout
+
+    base = ControllerConfig(robot=robot.name, max_humans=max(n_humans, 1), max_obstacles=0, N=N, backend=backend)
+    params = default_human_params(base)
+    centre, radius = robot_footprint(robot)
+    acc = {k: {"ms": [], "dev": [], "dev_max": [], "v0_err": []} for k in ["full", *map(str, stages)]}
+
+    def footprint(state):
+        q, nu = np.asarray(state.q, float), np.asarray(state.nu, float)
+        c, s_ = np.cos(q[2]), np.sin(q[2])
+        off = np.array([c * centre[0] - s_ * centre[1], s_ * centre[0] + c * centre[1]])
+        qdot = np.asarray(robot.G(q)).reshape(robot.nq, robot.nv) @ nu
+        return q[:2] + off, qdot[:2] + qdot[2] * np.array([-off[1], off[0]])
+
+    def record(state, humans, out, shadows):
+        if not humans:
+            return
+        pos, vel = footprint(state)
+        # the plan lists the humans nearest first (as the controller selects them)
+        humans = sorted(humans, key=lambda h: float(np.linalg.norm(np.asarray(h.position, float) - state.q[:2])))
+        exact = orca_rollout(humans, [], params, 1, pos.reshape(2, 1), vel.reshape(2, 1), radius).velocities[:, :, 0]
+        for key, o in [("full", out), *shadows.items()]:
+            a = acc[key]
+            a["ms"].append(o.stats.total_ms)
+            if o.stats.fallback in ("none", "partial"):
+                a["v0_err"].append(float(np.max(np.linalg.norm(o.plan.human_velocities[:, 0] - exact, axis=1))))
+                if out.stats.fallback in ("none", "partial"):
+                    d = np.linalg.norm(o.plan.humans - out.plan.humans, axis=2)
+                    a["dev"].append(float(np.mean(d)))
+                    a["dev_max"].append(float(np.max(d)))
+
+    for seed in seeds:
+        cfg_of = lambda K: base.replace(human_kkt_stages=K)  # noqa: E731
+        main = Controller(base, robot=robot)
+        shadows = {str(K): Controller(cfg_of(K), robot=robot) for K in stages}
+        sim.run(_Shadowed(main, shadows, record), scenario(robot, n_humans, seed), duration=duration,
+                progress=progress)
+    rows = {}
+    for key, a in acc.items():
+        t = np.asarray(a["ms"][warmup:]) if len(a["ms"]) > warmup else np.full(1, np.nan)
+        rows[key] = {"median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),
+                     "deadline_miss_pct": float(100 * np.mean(t > DEADLINE_MS)),
+                     "human_dev_mean_m": float(np.mean(a["dev"])) if a["dev"] else float("nan"),
+                     "human_dev_max_m": float(np.max(a["dev_max"])) if a["dev_max"] else float("nan"),
+                     "v0_err_max_mps": float(np.max(a["v0_err"])) if a["v0_err"] else float("nan")}
+    return {"robot": robot.name, "humans": n_humans, "N": N, "backend": backend, "seeds": seeds, "stages": rows}
+
+
+def format_stages(study: dict) -> str:
+    head = f"{'K':>5}{'median':>8}{'p95':>8}{'>100ms':>8}{'dev mean m':>12}{'dev max m':>11}{'v0 err m/s':>12}"
+    lines = [f"ORCA-KKT stages: {study['robot']}, {study['humans']} humans, N = {study['N']}, {study['backend']}",
+             head, "-" * len(head)]
+    for key, r in study["stages"].items():
+        lines.append(f"{key:>5}{r['median_ms']:>8.1f}{r['p95_ms']:>8.1f}{r['deadline_miss_pct']:>7.1f}%"
+                     f"{r['human_dev_mean_m']:>12.4f}{r['human_dev_max_m']:>11.4f}{r['v0_err_max_mps']:>12.2e}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.solver", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="one seed, shorter runs, sweep on the fast backend only")
@@ -225,6 +310,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="runs/bench", help="folder for solver.json and solver_scaling.png")
     ap.add_argument("--warmup", type=int, default=1, help="steps left out of the timing at the start of each run")
     ap.add_argument("--only", choices=["main", "sweep"], default=None, help="run only these cases")
+    ap.add_argument("--kkt-stages", nargs="+", type=int, default=None, metavar="K",
+                    help="instead of the cases: the ORCA-KKT stage study (these K against the full horizon; "
+                         "3 humans, N = 10, sqp) written to <out>/kkt_stages.json")
+    ap.add_argument("--duration", type=float, default=None, help="--kkt-stages: seconds per run (default: full)")
     args = ap.parse_args(argv)
     from sm2ith.backends import available_backends
 
@@ -237,6 +326,18 @@ def main(argv: list[str] | None = None) -> int:
     from sm2ith.backends.sqp import limit_blas_threads
 
     limit_blas_threads(1)  # the same process-wide BLAS setting for every backend
+    if args.kkt_stages:
+        robot = robots.get_robot("ridgeback_ur10")
+        steps = int(round((args.duration or scenario(robot, 3, 0).duration) / 0.1)) * len(args.seeds or [0])
+        with tqdm(total=steps, unit="step", file=sys.stderr) as bar:
+            study = kkt_stages_study(robot, 3, 10, args.kkt_stages, args.seeds or [0], args.duration,
+                                     progress=bar.update)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "kkt_stages.json").write_text(json.dumps(study, indent=2, allow_nan=True))
+        print(format_stages(study))
+        print(f"results: {out / 'kkt_stages.json'}")
+        return 0
     todo = [c for c in plan(args.quick, args.seeds) if args.only in (None, c["kind"])]
     models = {name: robots.get_robot(name) for name in {c["robot"] for c in todo}}
     total = 0

@@ -138,6 +138,12 @@ class ControllerConfig:
     feasible may still be used, see ``accept_unconverged``)."""
     human_model: Any = None
     """`sm2ith.humans.HumanModelParams` (None: its defaults)."""
+    human_kkt_stages: int | None = None
+    """Interactive methods: embed the humans' ORCA-KKT block (their reaction to the robot's plan) on the first
+    ``human_kkt_stages`` stages only; after that every human carries on at its last ORCA velocity (constant-velocity
+    continuation). None (default) or >= N: the whole horizon, as in the paper. Fewer stages make the problem
+    smaller (the human block is most of its variables); the cost in prediction quality is measured by
+    ``python -m bench.solver --kkt-stages`` (human positions against the full block's over the horizon)."""
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     max_constraint_violation: float = 1.0e-3
     """A solution violating any constraint by more than this is treated as failed."""
@@ -166,12 +172,18 @@ class ControllerConfig:
         _check(self.rescue_method in (None, "cvmm", "react"), "rescue_method", self.rescue_method,
                "must be None, 'cvmm' or 'react'")
         _check(self.max_plan_reuse >= 0, "max_plan_reuse", self.max_plan_reuse, "must be >= 0")
+        _check(self.human_kkt_stages is None or (isinstance(self.human_kkt_stages, int) and self.human_kkt_stages >= 1),
+               "human_kkt_stages", self.human_kkt_stages, "must be None or an integer >= 1")
         _check(self.human_warm_start in ("rollout", "shift"), "human_warm_start", self.human_warm_start,
                "must be 'rollout' or 'shift'")
 
     def replace(self, **changes: Any) -> ControllerConfig:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
+
+    def kkt_stages(self) -> int:
+        """Stages carrying the humans' ORCA-KKT block (``human_kkt_stages`` clipped to the horizon)."""
+        return self.N if self.human_kkt_stages is None else min(int(self.human_kkt_stages), self.N)
 
     def level_weight(self, level: int) -> float:
         """Weight of priority level ``level`` (0 = highest) in the `weighted` method."""

@@ -21,7 +21,7 @@ import numpy as np
 
 from sm2ith.backends import SolverBackend, get_backend
 from sm2ith.config import ControllerConfig
-from sm2ith.formulation import OBSTACLES_PARAM, footprint_motion, robot_footprint
+from sm2ith.formulation import HUMAN_PREFIX, OBSTACLES_PARAM, footprint_motion, robot_footprint
 from sm2ith.htmpc import Hierarchy, HierarchyResult, LevelOutcome, WarmStart, get_hierarchy
 from sm2ith.nlp import Block, Nlp
 from sm2ith.state import Command, ControllerOutput, LevelStats, Plan, RobotStateInput, StepStats
@@ -46,19 +46,23 @@ class _Memory:
     lam_g: np.ndarray | None  # multipliers of the shared constraints
 
 
-def shift_blocks(vec: np.ndarray, blocks: dict[str, Block], N: int, limit: int | None = None) -> np.ndarray:
+def shift_blocks(vec: np.ndarray, blocks: dict[str, Block], N: int, limit: int | None = None,
+                 human_stages: int | None = None) -> np.ndarray:
     """Shift every stage-indexed block of ``vec`` one stage ahead (last stage repeated).
 
-    A block is stage-indexed when its column count is a multiple of N: groups of N columns, one stage
-    each (e.g. ``x`` nx x N, or the human block's 2 x (H*N) with column j*N + k for human j, stage k).
+    A block is stage-indexed when its column count is a multiple of its stage count: groups of that many
+    columns, one stage each (e.g. ``x`` nx x N, or the human block's 2 x (H*K) with column j*K + k for
+    human j, stage k). The stage count is N, or ``human_stages`` (K, the ORCA-KKT stages, default N) for
+    the human block's variables and constraints (names starting with ``HUMAN_PREFIX``).
     """
     out = np.array(vec, dtype=float, copy=True)
-    for blk in blocks.values():
+    for name, blk in blocks.items():
         if limit is not None and blk.start + blk.size > limit:
             continue
+        n = human_stages if human_stages is not None and name.startswith(HUMAN_PREFIX) else N
         rows, cols = blk.shape
-        if N > 1 and cols % N == 0 and cols > 0:
-            vals = blk.take(out).reshape(rows, N, cols // N, order="F")  # [row, stage, group]
+        if n > 1 and cols % n == 0 and cols > 0:
+            vals = blk.take(out).reshape(rows, n, cols // n, order="F")  # [row, stage, group]
             shifted = np.concatenate([vals[:, 1:, :], vals[:, -1:, :]], axis=1)
             out[blk.slice] = shifted.reshape(rows, cols, order="F").ravel(order="F")
     return out
@@ -232,9 +236,10 @@ class Controller:
         xs = self._traj.rollout(x0, u)
         reuse = reuse_solution and mem is not None and mem.w is not None and mem.w.size == nlp.w0.size
         if reuse:
-            w = shift_blocks(mem.w, nlp.variables, N)
-            lam_x = shift_blocks(mem.lam_x, nlp.variables, N)
-            lam_g = shift_blocks(mem.lam_g, nlp.constraints, N, limit=mem.lam_g.size)
+            K = c.kkt_stages()
+            w = shift_blocks(mem.w, nlp.variables, N, human_stages=K)
+            lam_x = shift_blocks(mem.lam_x, nlp.variables, N, human_stages=K)
+            lam_g = shift_blocks(mem.lam_g, nlp.constraints, N, limit=mem.lam_g.size, human_stages=K)
         else:
             w, lam_x, lam_g = nlp.w0.copy(), None, None
         w = nlp.pack_variables({"x": xs[:, 1:], "u": u}, base=w)
@@ -254,7 +259,7 @@ class Controller:
 
     # ------------------------------------------------------------------ plans
     def _plan_from_solution(self, out: LevelOutcome, n_humans: int, n_obst: int) -> Plan:
-        r, c = self.robot, self.config
+        c = self.config
         X, U, hxy, hv, h, _slack = (np.asarray(v) for v in out.formulation.plan_fn(out.result.w, out.p))
         slack = _slack if out.formulation.nlp.variables.get("cbf_slack") is not None else None
         return self._make_plan(X, U, hxy.reshape(-1, 2, c.N + 1)[:n_humans].transpose(0, 2, 1),

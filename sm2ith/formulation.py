@@ -10,6 +10,10 @@ constant-velocity guard ``cbf_reaction`` (interactive methods: the DT-CBF also a
 have not reacted yet, for the robot's stopping time), and last the lexicographic constraints (2c)
 of the higher-priority tasks. State/input limits (5c) are variable bounds.
 
+With ``config.human_kkt_stages = K < N`` the ORCA-KKT block covers stages 0..K-1 only; the humans then
+carry on at their last ORCA velocity (constant-velocity continuation), positions being expressions, not
+variables, after stage K.
+
 The humans see the robot as a disc (:func:`robot_footprint`) about the footprint centre, moving with
 the planned base motion. The DT-CBF takes every robot sphere against every human cylinder (radius +
 ``human_margin``, optional height) and every static obstacle; ``h`` uses a smooth lower bound of the
@@ -38,6 +42,16 @@ OBSTACLES_PARAM = "obst"
 """Name of the 3 x O obstacle parameter (declared by the human block, or here without humans)."""
 
 
+@dataclass(frozen=True)
+class StageFunctions:
+    """Explicit stage maps of a level: the robot rollout and the base motion the humans see."""
+
+    rollout: ca.Function
+    """(x0, u nu x N) -> X nx x (N+1): the dynamics (5b) rolled out (column 0 = x0)."""
+    base_motion: ca.Function
+    """X -> (xy 2 x (N+1), vel 2 x N): footprint centre position and planar velocity per stage."""
+
+
 @dataclass
 class LevelFormulation:
     """A built level: the NLP plus numeric evaluators of its plan and task errors."""
@@ -61,6 +75,8 @@ class LevelFormulation:
     cost_residuals: ca.Function | None = None
     """(w, p) -> r with ``f = 1/2 ||r||^2 + (a term linear in w)``: the least-squares form of the cost, for
     Gauss-Newton backends (the linear remainder is the slacks' l1 penalty)."""
+    stages: StageFunctions | None = None
+    """The explicit stage maps (rollout, base motion), for backends that restore the equalities stage-wise."""
 
     @property
     def cost_tasks(self) -> tuple[int, ...]:
@@ -127,7 +143,7 @@ def build_level(robot, config: ControllerConfig, tasks: Sequence[Task], level: i
     if level is not None and not 0 <= level < len(tasks):
         raise ValueError(f"build_level: level {level} outside 0..{len(tasks) - 1}")
     N, dt, safety = config.N, config.dt, config.safety
-    nq, nv, nx = robot.nq, robot.nv, robot.nx
+    nq, nx = robot.nq, robot.nx
     b = NlpBuilder()
     residuals: list[ca.SX] = []  # the cost as 1/2 ||r||^2 (+ linear terms), for Gauss-Newton backends
 
@@ -164,8 +180,9 @@ def build_level(robot, config: ControllerConfig, tasks: Sequence[Task], level: i
 
         params = default_human_params(config)
         if config.method in ("sm2ith", "weighted"):
-            humans = hm.InteractiveHumans(b, N, H, O, radius, params, base_xy, base_vel, prefix=HUMAN_PREFIX,
-                                          obstacles_name=OBSTACLES_PARAM)
+            K = config.kkt_stages()
+            humans = hm.InteractiveHumans(b, K, H, O, radius, params, base_xy[:, :K + 1], base_vel[:, :K],
+                                          prefix=HUMAN_PREFIX, obstacles_name=OBSTACLES_PARAM)
         else:
             humans = hm.FixedHumans(b, N, H, O, radius, params, prefix=HUMAN_PREFIX,
                                     obstacles_name=OBSTACLES_PARAM)
@@ -173,6 +190,7 @@ def build_level(robot, config: ControllerConfig, tasks: Sequence[Task], level: i
         velocities = getattr(humans, "velocities", None)
         human_vel = ([ca.SX(v) for v in velocities] if velocities is not None
                      else [(p[:, 1:] - p[:, :-1]) / dt for p in human_pos])
+        human_pos, human_vel = _constant_velocity_continuation(human_pos, human_vel, N, dt)
 
     # --- DT-CBF (5f): every robot sphere against every human cylinder and static obstacle ------
     if humans is not None:
@@ -248,7 +266,34 @@ def build_level(robot, config: ControllerConfig, tasks: Sequence[Task], level: i
     residual_fn = ca.Function("cost_residuals", [nlp.w, nlp.p], [ca.vertcat(*residuals)], ["w", "p"], ["r"])
     return LevelFormulation(nlp=nlp, level=level, tasks=tasks, humans=humans, plan_fn=plan_fn,
                             errors_fn=errors_fn, n_shared_constraints=n_shared, n_humans=H, n_obstacles=O,
-                            n_spheres=ns, cost_residuals=residual_fn)
+                            n_spheres=ns, cost_residuals=residual_fn, stages=_stage_functions(robot, N, dt, centre))
+
+
+def _constant_velocity_continuation(positions: list, velocities: list, N: int, dt: float) -> tuple[list, list]:
+    """Extend predictions of K < N stages to the horizon: each human keeps its last velocity."""
+    out_p, out_v = [], []
+    for pos, vel in zip(positions, velocities):
+        K = vel.shape[1]
+        if K < N:
+            last = vel[:, K - 1]
+            pos = ca.horzcat(pos, *[pos[:, K] + (i * dt) * last for i in range(1, N - K + 1)])
+            vel = ca.horzcat(vel, ca.repmat(last, 1, N - K))
+        out_p.append(pos)
+        out_v.append(vel)
+    return out_p, out_v
+
+
+def _stage_functions(robot, N: int, dt: float, centre: np.ndarray) -> StageFunctions:
+    """The explicit parts of the equalities, for backends that restore them stage by stage."""
+    x0, us = ca.SX.sym("x0", robot.nx), ca.SX.sym("u", robot.nu, N)
+    rollout = robot.dynamics(dt).mapaccum(N)(x0, us)
+    X = ca.SX.sym("X", robot.nx, N + 1)
+    motion = [footprint_motion(robot, X[: robot.nq, k], X[robot.nq:, k], centre) for k in range(N + 1)]
+    return StageFunctions(
+        rollout=ca.Function("rollout", [x0, us], [ca.horzcat(x0, rollout)], ["x0", "u"], ["X"]),
+        base_motion=ca.Function("base_motion", [X], [ca.horzcat(*[m[0] for m in motion]),
+                                                     ca.horzcat(*[m[1] for m in motion[:N]])],
+                                ["X"], ["xy", "vel"]))
 
 
 def _task_residuals(errors: ca.SX, weights: ca.SX) -> ca.SX:

@@ -165,6 +165,8 @@ class ReducedNlp:
 
         self.evaluators = {k: BufferedFunction(compiled(fn) if k in compile_functions else fn)
                            for k, fn in self.functions.items()}
+        self.staged = None  # a StagedRestoration (use_staged)
+        self.staged_mode, self.staged_newton_iter, self.staged_calls = "fallback", 6, 0
 
     @staticmethod
     def _check_least_squares(f_linear: ca.SX, w: ca.SX, p: ca.SX) -> None:
@@ -191,12 +193,37 @@ class ReducedNlp:
             return None
 
     # ------------------------------------------------------------------ equalities
+    def use_staged(self, staged, mode: str = "fallback", newton_iter: int = 6) -> None:
+        """Restore with ``staged`` (a :class:`~sm2ith.backends.staged.StagedRestoration`): ``"fallback"`` when
+        at most ``newton_iter`` whole-block Newton iterations do not, ``"always"`` instead of them."""
+        if mode not in ("fallback", "always"):
+            raise ValueError(f"use_staged: mode must be 'fallback' or 'always', got {mode!r}")
+        self.staged, self.staged_mode, self.staged_newton_iter = staged, mode, int(newton_iter)
+
     def restore(self, w: np.ndarray, p: np.ndarray, tol: float, max_iter: int,
                 lu: spla.SuperLU | None = None, chord_iter: int = 0) -> tuple[np.ndarray, bool, int]:
-        """Solve the equalities for the dependent variables of ``w`` (independent ones held): damped Newton.
+        """Solve the equalities for the dependent variables of ``w`` (independent ones held).
 
-        With ``lu`` (a factorization of E_S near ``w``), the first ``chord_iter`` iterations reuse it (chord
-        method) before fresh Jacobians are taken. Returns (w, converged, iterations)."""
+        Damped Newton on the whole block; with ``lu`` (a factorization of E_S near ``w``), the first
+        ``chord_iter`` iterations reuse it (chord method) before fresh Jacobians are taken. With a staged
+        restoration (:meth:`use_staged`) that takes over when Newton fails (or always). Returns
+        (w, converged, iterations)."""
+        if self.staged is None:
+            return self._newton_restore(w, p, tol, max_iter, lu, chord_iter)
+        if self.staged_mode == "fallback":
+            out = self._newton_restore(w, p, tol, min(max_iter, self.staged_newton_iter + chord_iter), lu,
+                                       chord_iter)
+            if out[1]:
+                return out
+        self.staged_calls += 1
+        w_s, ok = self.staged.restore(w, p)
+        if ok:
+            E = self.evaluators["equalities"](w_s, p)[0]
+            ok = bool(np.max(np.abs(E - self.lbE), initial=0.0) <= tol)
+        return w_s, ok, 1
+
+    def _newton_restore(self, w: np.ndarray, p: np.ndarray, tol: float, max_iter: int,
+                        lu: spla.SuperLU | None = None, chord_iter: int = 0) -> tuple[np.ndarray, bool, int]:
         ev = self.evaluators["equalities"]
         w = np.array(w, dtype=float, copy=True)
         E, nz = (a.copy() for a in ev(w, p))

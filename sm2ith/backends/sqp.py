@@ -2,8 +2,10 @@
 
 Per level (see :mod:`sm2ith.backends.reduced` for the split of the NLP):
 
-1. *Restore*: Newton's method on the equalities for the dependent variables (robot states, the humans'
-   ORCA-KKT block), the inputs and CBF slacks held. From the controller's warm start (previous solution
+1. *Restore*: solve the equalities for the dependent variables (robot states, the humans' ORCA-KKT
+   block), the inputs and CBF slacks held — stage by stage (:mod:`sm2ith.backends.staged`: the robot
+   rollout, then each stage's independent ORCA problems by batched Newton, exactly where Newton stalls),
+   or by Newton on the whole block (``staged_restoration``). From the controller's warm start (previous solution
    shifted, robot rolled out) this is exactly the humans' ORCA rollout along the robot's warm-start
    trajectory, so the backend tells the controller it needs no numeric rollout of its own
    (``handles_human_warm_start``).
@@ -81,6 +83,11 @@ class SqpOptions:
     compiler is found): any of ``"equalities"``, ``"merit"``, ``"linearize"``. Off by default: measured on
     the 3-human crossing it changed the median step by < 0.5 ms, while a first build compiles for 1-2
     minutes (``"linearize"``: several)."""
+    staged_restoration: Literal["fallback", "always", "off"] = "always"
+    """Stage-wise restoration (:mod:`sm2ith.backends.staged`: robot rollout, then each stage's ORCA problems
+    one by one, exactly where Newton stalls): ``fallback`` when ``staged_newton_iter`` whole-block Newton
+    iterations do not restore an iterate, ``always`` instead of them, ``off`` never (IPOPT then takes over)."""
+    staged_newton_iter: int = 6
     blas_threads: int | None = 1
     """Process-wide BLAS thread limit applied when a solver is built (threadpoolctl): the QPs' dense
     algebra is small, and multi-threaded BLAS on a shared machine costs 10x more than it saves.
@@ -387,7 +394,13 @@ class SqpBackend:
             raise StructureError("SqpBackend.build_level: the level has no cost residuals")
         limit_blas_threads(self.options.blas_threads)
         fallback = self.fallback.build(level.nlp) if self.fallback is not None else None
-        return SqpSolver(level.nlp, level.cost_residuals, self.options, fallback)
+        solver = SqpSolver(level.nlp, level.cost_residuals, self.options, fallback)
+        if self.options.staged_restoration != "off" and getattr(level, "stages", None) is not None:
+            from sm2ith.backends.staged import StagedRestoration
+
+            solver.reduced.use_staged(StagedRestoration(level, tol=0.1 * self.options.equality_tol),
+                                      self.options.staged_restoration, self.options.staged_newton_iter)
+        return solver
 
     def build(self, nlp) -> SqpSolver:
         """Build from a bare NLP: the cost must then be given as residuals, which a bare NLP lacks."""

@@ -313,7 +313,7 @@ def rollout_scene(scene: Scene, params: HumanModelParams, N: int, robot_position
                 obstacles = [(scene.obstacles[0:2, o], scene.radii[j] + scene.obstacles[2, o])
                              for o in range(O) if scene.obstacles[2, o] > 0]
                 sol = solve_orca_qp(Pk[:, j], Vk[:, j], scene.v_des[:, j], others, obstacles, P)
-            x = _slot_vector(sol, j, scene, n_agents, with_robot)
+            x = kkt_slot_vector(sol, j, scene, n_agents, with_robot)
             if smoothing:
                 ctx = block_context(j, ca.DM(Pk), ca.DM(Vk), ca.DM(scene.v_des), ca.DM(scene.active),
                                     ca.DM(scene.radii), obst_dm, P,
@@ -329,7 +329,7 @@ def rollout_scene(scene: Scene, params: HumanModelParams, N: int, robot_position
     return OrcaRollout(pos, vel, blocks, solutions)
 
 
-def _slot_vector(sol: OrcaSolution | None, j: int, scene: Scene, n_agents: int, with_robot: bool) -> np.ndarray:
+def kkt_slot_vector(sol: OrcaSolution | None, j: int, scene: Scene, n_agents: int, with_robot: bool) -> np.ndarray:
     """``x = [z; ζa; ζv; λ]`` in slot layout from an exact solution (absent human: ``z = v_des``)."""
     H, O = scene.n_humans, scene.obstacles.shape[1]
     x = np.zeros(N_STAT + 2 + n_agents + O)

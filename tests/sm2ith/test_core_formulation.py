@@ -114,6 +114,17 @@ def test_shift_blocks_moves_each_stage_group_one_stage_ahead():
     np.testing.assert_array_equal(out[12:], vec[12:])
 
 
+def test_shift_blocks_shifts_the_human_block_by_its_own_kkt_stages():
+    # N = 4 stages, the human block on K = 2 (two humans: 4 columns, a multiple of N too)
+    blocks = {"x": Block("x", 0, (1, 4)), "hum_z": Block("hum_z", 4, (1, 4))}
+    vec = np.arange(8.0)
+    out = shift_blocks(vec, blocks, 4, human_stages=2)
+    np.testing.assert_array_equal(blocks["x"].take(out), [[1, 2, 3, 3]])
+    np.testing.assert_array_equal(blocks["hum_z"].take(out), [[5, 5, 7, 7]])  # per human: stage 1, repeated
+    wrong = shift_blocks(vec, blocks, 4)  # by N: the two humans' columns mixed
+    np.testing.assert_array_equal(blocks["hum_z"].take(wrong), [[5, 6, 7, 7]])
+
+
 def test_measured_state_slightly_past_a_joint_limit_is_still_solved(stretch):
     cfg = ControllerConfig(robot="stretch3", method="cvmm", max_humans=1, max_obstacles=0, time_limit=30.0)
     ctrl = Controller(cfg, robot=stretch)

@@ -68,3 +68,12 @@ def test_the_default_margin_is_the_separation_monitors_standstill_distance():
     assert controller_config(args, ROBOT.name).safety.human_margin == 0.54
     args = build_parser().parse_args(["--robot", ROBOT.name, "--lockstep", "--human-margin", "0.2"])
     assert controller_config(args, ROBOT.name).safety.human_margin == 0.2
+
+
+def test_kkt_stages_reach_the_core_config():
+    from services.controller.service import build_parser, controller_config
+
+    args = build_parser().parse_args(["--robot", ROBOT.name, "--kkt-stages", "4"])
+    assert controller_config(args, ROBOT.name).kkt_stages() == 4
+    args = build_parser().parse_args(["--robot", ROBOT.name])
+    assert controller_config(args, ROBOT.name).kkt_stages() == 10  # the whole horizon
