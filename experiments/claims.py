@@ -7,7 +7,8 @@ direction the paper reports (``lower``, ``higher``, ``significantly lower``, ``s
 - ``yes``: the difference of medians has the paper's sign and Cliff's δ agrees at least "small"
   (|δ| ≥ 0.147); for ``significantly ...`` also Mann–Whitney p < 0.05; for ``similar``: no significant
   difference (p ≥ 0.05; with too few runs for the test, or all values tied, |δ| < 0.33);
-- ``weak``: the paper's direction, but negligible (or, for a significance claim, not significant);
+- ``weak``: the paper's direction, but negligible (or, for a significance claim, not significant; or
+  a difference of medians below the check's ``min_difference``, too small to matter in practice);
 - ``no``: the opposite direction (or, for ``similar``, a significant / large difference);
 - ``n/a``: a group has no data (e.g. every run of it failed).
 
@@ -39,14 +40,20 @@ class Check:
     a: dict[str, Any]
     b: dict[str, Any]
     expect: str
+    min_difference: float = 0.0  # in the metric's unit: a smaller difference of medians is only ``weak``
 
     def __post_init__(self) -> None:
         if self.expect not in EXPECTATIONS:
             raise ValueError(f"expect {self.expect!r}: choose from {EXPECTATIONS}")
+        if not (self.min_difference >= 0 and math.isfinite(self.min_difference)):
+            raise ValueError(f"min_difference {self.min_difference!r}: must be finite and >= 0")
 
     def evaluate(self, records: list[dict[str, Any]]) -> CheckResult:
         cmp = compare(values(select(records, **self.a), self.metric), values(select(records, **self.b), self.metric))
-        return CheckResult(self, cmp, judge(cmp, self.expect))
+        outcome = judge(cmp, self.expect)
+        if outcome == "yes" and self.expect != "similar" and abs(cmp.median_diff) < self.min_difference:
+            outcome = "weak"
+        return CheckResult(self, cmp, outcome)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """``python -m experiments``: the paper's studies in simulation, by one command.
 
     python -m experiments [--quick | --preset full|quick|smoke] [--study A|B|C|sweep ...] [--jobs 2]
-                          [--out runs/experiments] [--resume] [--list] [--report-only] [--synthetic]
+                          [--backend sqp|ipopt] [--out runs/experiments] [--resume] [--list] [--report-only]
+                          [--synthetic]
 
 Runs every run of the chosen studies (default: all) through the full simulated stack, ``--jobs`` at a
 time (each its own process set on its own router port), with a progress bar per study; then writes
@@ -22,10 +23,12 @@ from pathlib import Path
 from tqdm import tqdm
 
 from experiments.runner import remeasure, run_all
+from experiments.scenario import DEFAULT_BACKEND
 from experiments.studies import PRESETS, RUN_TIMEOUT_S, STUDIES, plan_runs
 from experiments.suite import finish_study, headline, load_suite, save_suite, split_by_study, write_index
 from experiments.table import read_csv
 from services.runtime.cli import positive_float, positive_int
+from sm2ith.backends import available_backends
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="full (the paper's run counts, default), quick, or smoke (one short run per group)")
     parser.set_defaults(preset="full")
     parser.add_argument("--jobs", type=positive_int, default=2, help="runs in parallel (default 2: the 2 cores)")
+    parser.add_argument("--backend", choices=available_backends(), default=DEFAULT_BACKEND,
+                        help=f"the controller's solver backend (default {DEFAULT_BACKEND})")
     parser.add_argument("--out", type=Path, default=Path("runs/experiments"), help="output folder")
     parser.add_argument("--timeout", type=positive_float, default=None,
                         help="wall-clock cap of one run, s (default: 900 full, 420 quick, 300 smoke)")  # fmt: skip
@@ -106,7 +111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         note = ["**Synthetic records (`--synthetic`): made-up numbers for checking the output format.**"]
         return _finish(by_study, args, None, {s: note for s in by_study})
     timeout_s = args.timeout or RUN_TIMEOUT_S[args.preset]
-    print(f"{len(specs)} runs ({args.preset} preset), {args.jobs} at a time, into {args.out}", flush=True)
+    print(f"{len(specs)} runs ({args.preset} preset), {args.jobs} at a time, controller backend {args.backend}, "
+          f"into {args.out}", flush=True)
     bars = _bars(specs, studies)
 
     def on_done(spec, record) -> None:
@@ -120,7 +126,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     try:
-        records = run_all(specs, args.out, jobs=args.jobs, timeout_s=timeout_s, resume=args.resume, on_done=on_done)
+        records = run_all(specs, args.out, jobs=args.jobs, timeout_s=timeout_s, resume=args.resume, on_done=on_done,
+                          backend=args.backend)
     except KeyboardInterrupt:
         print("\ninterrupted: the running runs were stopped; `--resume` keeps the finished ones", file=sys.stderr)
         return 130

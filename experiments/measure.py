@@ -7,7 +7,9 @@ levels change). Per interval:
 - the EE error is measured against the interval's highest-priority ``ee_position`` level (in its
   frame), from the moment the EE first settles within :data:`~experiments.metrics.SETTLE_M` of it;
 - the optimal base path is the interval's ``base_line`` (start → goal) if it has one, else the
-  straight segment from where the base was at the interval's start to where it was at its end.
+  straight segment from where the base was at the interval's start to where it was at its end. A
+  line the sequencer re-anchored (same level, same goal, a new start where the base was stuck beside
+  the goal) keeps the start of the original line: the optimal path is still the one first planned.
 """
 
 from __future__ import annotations
@@ -95,11 +97,16 @@ def ee_errors(trace: RunTrace, kin: Kinematics, intervals: list[TaskInterval]) -
 def base_legs(trace: RunTrace, kin: Kinematics, intervals: list[TaskInterval]) -> list[Leg]:
     """The optimal base path, one straight leg per task interval (see the module docstring)."""
     legs = []
+    previous: tuple[tuple, np.ndarray] | None = None  # (level name, goal) of the last line and its start
     for iv in intervals:
         line = iv.first("base_line")
         if line is not None:
-            legs.append((iv.t0, iv.t1, np.asarray(line["start"], float), np.asarray(line["goal"], float)))
+            ident = (line.get("name"), tuple(np.round(np.asarray(line["goal"], float), 6)))
+            start = previous[1] if previous is not None and previous[0] == ident else np.asarray(line["start"], float)
+            previous = (ident, start)
+            legs.append((iv.t0, iv.t1, start, np.asarray(line["goal"], float)))
             continue
+        previous = None
         i0 = int(np.argmin(np.abs(trace.t - iv.t0)))
         i1 = int(np.argmin(np.abs(trace.t - iv.t1)))
         legs.append((iv.t0, iv.t1, kin.base_xy[i0].copy(), kin.base_xy[i1].copy()))

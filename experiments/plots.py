@@ -185,7 +185,7 @@ def figures_c(records: list[dict[str, Any]], out: Path, curves: dict[str, tuple[
     ax.set_ylabel("base distance to the goal [m]", fontsize=8)
     ax.set_title("distance to the goal (dots: progress resumes)", fontsize=9)
     ax.grid(alpha=0.3)
-    names = {"adversarial": "stock person", "adversarial_standoff": "person stops short"}
+    names = {"adversarial": "person blocks, then leaves", "adversarial_passing": "person blocks, then walks past"}
     groups = [(names.get(t, t), {"task": t}) for t in _levels(records, "task")]
     draw_panel(axes[1], records, Panel("largest retreat", "retreat_m", {}, groups, methods))
     draw_panel(axes[2], records, Panel("when progress resumes", "resume_s", {}, groups, methods))

@@ -121,14 +121,18 @@ def claims_b(records: list[dict[str, Any]]) -> list[Claim]:
 
 
 # ------------------------------------------------------------------ Study C
-def claims_c(records: list[dict[str, Any]]) -> list[Claim]:
-    tasks = [t for t in ("adversarial", "adversarial_standoff") if select(records, task=t)]
-    methods = [m for m in ("sm2ith", "cvmm") if select(records, method=m)]
-    label = {"adversarial": "stock person", "adversarial_standoff": "person stops short"}
+#: Study C: a difference in when the robot resumes shorter than this (s) is too small to matter.
+C_MIN_S = 0.5
 
-    def vs(metric: str, expect: str) -> list[Check]:
+
+def claims_c(records: list[dict[str, Any]]) -> list[Claim]:
+    tasks = [t for t in ("adversarial", "adversarial_passing") if select(records, task=t)]
+    methods = [m for m in ("sm2ith", "cvmm") if select(records, method=m)]
+    label = {"adversarial": "person blocks, then leaves", "adversarial_passing": "person blocks, then walks past"}
+
+    def vs(metric: str, expect: str, min_difference: float) -> list[Check]:
         return [Check(f"{label[t]}: SM²ITH vs CVMM", metric, {"task": t, "method": "sm2ith"},
-                      {"task": t, "method": "cvmm"}, expect) for t in tasks]  # fmt: skip
+                      {"task": t, "method": "cvmm"}, expect, min_difference) for t in tasks]  # fmt: skip
 
     return [
         Claim("C1", "With either model the robot first backs away from the person walking at it.",
@@ -140,10 +144,12 @@ def claims_c(records: list[dict[str, Any]]) -> list[Claim]:
               "CVMM keeps retreating.", "Section V-C, Fig. 8(b)",
               [RateCheck(f"{label[t]}, SM²ITH: progress resumes after the retreat",
                          {"task": t, "method": "sm2ith", "retreated": True}, lambda rec: bool(rec.get("resumed")))
-               for t in tasks] + vs("resume_s", "lower") + vs("retreat_m", "lower") + vs("plan_advances_s", "lower"),
+               for t in tasks] + vs("resume_s", "lower", C_MIN_S) + vs("retreat_m", "lower", RETREAT_MIN_M)
+              + vs("plan_advances_s", "lower", C_MIN_S),
               note="`resume_s`: when the retreat was deepest (after it the base gains on the goal again); "
                    "`plan_advances_s`: the first plan after the retreat began whose end point is closer to the "
-                   "goal than the base; `retreat_m`: how far the base backed off."),
+                   f"goal than the base; `retreat_m`: how far the base backed off. Differences of medians below "
+                   f"{C_MIN_S:g} s / {RETREAT_MIN_M:g} m count as `weak` at most (too small to matter)."),
         Claim("C3", "SM²ITH reaches its target despite the adversarial person.", "Section V-C, Fig. 8",
               [RateCheck(f"{label[t]}, SM²ITH: mission done", {"task": t, "method": "sm2ith"},
                          lambda rec: bool(rec.get("success"))) for t in tasks]),
@@ -254,14 +260,17 @@ def automatic_notes(study: str, records: list[dict[str, Any]]) -> list[str]:
                      "the base goes to a standoff beside each pick/place point, top priority, while the EE reaches) "
                      "instead of the stock `pick_place_stretch3`, whose EE-only levels took 130 s to pick the hat and "
                      "timed out placing it in a probe run.")
-    if study == "C" and select(records, task="adversarial_standoff"):
-        notes.append("- `adversarial_standoff` (beyond the stock scene): the same person stops 0.3 m short of the "
-                     "robot's base (`crowd.adversary_standoff`) instead of walking on until they touch it.")
-    if study == "C" and any((r.get("collisions") or 0) > 0 for r in select(records, task="adversarial")):
-        notes.append("- The stock `fig8_adversarial` person is an RVO2 *adversarial* walker with "
-                     "`crowd.adversary_standoff` 0: it heads for the robot's base until it touches it (clearance "
-                     "≈ 0 m), which the evaluator counts as contact episodes whatever the controller does; it also "
-                     "never gives way, unlike the ORCA-reactive person SM²ITH's prediction assumes.")
+    if study == "C":
+        notes.append("- The person (`deploy/scenes/fig8_adversarial.yaml`, an RVO2 *adversarial* walker) walks at the "
+                     "robot at 0.6 m/s - twice the Stretch 3's top speed - and stops 0.45 m from its footprint, arm "
+                     "included (`crowd.adversary_standoff`), following when it backs off; 6 s after first getting "
+                     "there (`block_s`) they give up and walk off to the far wall. The robot's plan keeps 0.5 m "
+                     "(`HUMAN_MARGIN`), so it must back away while the person presses. A person with standoff 0 "
+                     "would walk into the robot whatever it did (contact at a 0.6 m/s chase is unavoidable for a "
+                     "0.3 m/s robot); that is not a test of the controller.")
+    if study == "C" and select(records, task="adversarial_passing"):
+        notes.append("- `adversarial_passing` (beyond the paper): after blocking, the same person walks on past the "
+                     "robot to its side of the room (`experiments.scenes.adversary_passing_scene`).")
     if study == "C" and any((r.get("path_length_m") or 0) > 12 for r in records):
         notes.append("- The room has no walls: a robot that keeps retreating leaves the 8 m x 6 m room "
                      "(retreats longer than the room are possible).")

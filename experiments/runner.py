@@ -27,13 +27,13 @@ import yaml
 
 from experiments.measure import measure
 from experiments.recorded import TraceError, kinematics, load_trace
+from experiments.scenario import DEFAULT_BACKEND, write_scenario
 from experiments.studies import RunSpec
 from services.launcher import Stack
 from services.launcher.scenario import ScenarioError
 from services.launcher.stack import LaunchError
 
 REPO = Path(__file__).resolve().parents[1]
-SCENARIO = REPO / "deploy" / "scenarios" / "default.yaml"
 #: Services of the scenario not started for experiment runs (the viewer costs CPU and writes a large file).
 WITHOUT = ("viz",)
 METRICS_FILE = "metrics.json"
@@ -141,19 +141,20 @@ def prepare(spec: RunSpec, folder: Path) -> str:
     return str(path)
 
 
-def overrides_for(spec: RunSpec, scene: str, folder: Path, port: int) -> dict[str, str]:
+def overrides_for(spec: RunSpec, scene: str, folder: Path, port: int,
+                  backend: str = DEFAULT_BACKEND) -> dict[str, str]:  # fmt: skip
     """The scenario variables of one run."""
     return {"ROUTER_PORT": str(port), "RUN_DIR": str(folder), "SCENE": scene, "METHOD": spec.method,
-            "SEED": str(spec.seed), "MAX_HUMANS": str(spec.max_humans)}  # fmt: skip
+            "SEED": str(spec.seed), "MAX_HUMANS": str(spec.max_humans), "BACKEND": backend}  # fmt: skip
 
 
-def launch(overrides: dict[str, str], folder: Path, timeout_s: float) -> dict[str, Any]:
-    """Run the scenario once; how it ended (``exit_reason``, ``exit_code``, ``launch_wall_s``, ``error``)."""
+def launch(scenario: Path, overrides: dict[str, str], folder: Path, timeout_s: float) -> dict[str, Any]:
+    """Run ``scenario`` once; how it ended (``exit_reason``, ``exit_code``, ``launch_wall_s``, ``error``)."""
     sink = FileSink(folder / "logs")
     started = time.monotonic()
     out: dict[str, Any] = {"error": ""}
     try:
-        stack = Stack(SCENARIO, overrides, sink=sink, grace_s=5.0, cwd=REPO)
+        stack = Stack(scenario, overrides, sink=sink, grace_s=5.0, cwd=REPO)
     except (ScenarioError, OSError, ValueError) as exc:
         sink.close()
         return out | {"error": f"scenario: {exc}", "exit_reason": "not started", "exit_code": None, "launch_wall_s": 0.0}
@@ -229,22 +230,25 @@ def remeasure(record: dict[str, Any]) -> dict[str, Any]:
 
 
 def nav_time(record: dict[str, Any]) -> float | None:
-    """Navigation time of a completed run: the evaluator's mission time, else the recording's (the
-    evaluator misses the ``started`` event when it subscribes after the sequencer sent it)."""
+    """Navigation time of a completed run: the evaluator's mission time, else the recording's (an
+    evaluator without the sequencer's event history, or whose history query got no answer, has no
+    ``started`` when it subscribed after the sequencer sent it)."""
     if not record.get("success"):
         return None
     return record.get("mission_time_s") if record.get("mission_time_s") is not None else record.get(
         "recorded_mission_time_s")
 
 
-def run_one(spec: RunSpec, study_dir: Path, ports: PortPool, timeout_s: float) -> dict[str, Any]:
-    """Run ``spec``; its metrics record (also written to ``<run folder>/metrics.json``)."""
+def run_one(spec: RunSpec, study_dir: Path, ports: PortPool, timeout_s: float,
+            backend: str = DEFAULT_BACKEND) -> dict[str, Any]:  # fmt: skip
+    """Run ``spec`` (the controller on ``backend``); its metrics record (also ``<run folder>/metrics.json``)."""
     folder = run_folder(study_dir, spec)
     started = time.monotonic()
     scene = prepare(spec, folder)
-    launched = launch(overrides_for(spec, scene, folder, ports.take()), folder, timeout_s)
+    scenario = write_scenario(folder, backend)
+    launched = launch(scenario, overrides_for(spec, scene, folder, ports.take(), backend), folder, timeout_s)
     summary = _read_summary(folder)
-    record: dict[str, Any] = spec.labels() | outcome(summary, launched, timeout_s)
+    record: dict[str, Any] = spec.labels() | {"backend": backend} | outcome(summary, launched, timeout_s)
     record |= {k: summary.get(k) for k in SUMMARY_FIELDS}
     statuses = summary.get("solver_statuses") or {}
     record["fallback_steps"] = sum(n for s, n in statuses.items() if s != "ok")
@@ -273,8 +277,10 @@ def run_all(
     timeout_s: float,
     resume: bool = False,
     on_done: Callable[[RunSpec, dict[str, Any]], None] | None = None,
+    backend: str = DEFAULT_BACKEND,
 ) -> list[dict[str, Any]]:
-    """Run ``specs`` (``jobs`` at a time) under ``out/<study>/``; their records, in the order given."""
+    """Run ``specs`` (``jobs`` at a time, the controller on ``backend``) under ``out/<study>/``; their
+    records, in the order given."""
     specs = list(specs)
     ports = PortPool()
     records: dict[str, dict[str, Any]] = {}
@@ -288,7 +294,7 @@ def run_all(
         else:
             todo.append(spec)
     pool = ThreadPoolExecutor(max_workers=max(1, jobs), thread_name_prefix="run")
-    futures = {pool.submit(run_one, spec, out / spec.study, ports, timeout_s): spec for spec in todo}
+    futures = {pool.submit(run_one, spec, out / spec.study, ports, timeout_s, backend): spec for spec in todo}
     try:
         for future in as_completed(futures):
             spec = futures[future]

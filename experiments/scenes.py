@@ -49,14 +49,17 @@ def short_variant(base: str, goal: Sequence[float] = SHORT_GOAL, timeout_s: floa
     return {"extends": stock(base), "mission": {"goal": list(goal), "timeout_s": timeout_s}}
 
 
-#: How close (m, to the robot base's surface) the person of the Fig. 8 standoff variant comes before stopping.
-ADVERSARY_STANDOFF_M = 0.3
+#: Where the Fig. 8 person of the passing variant walks after blocking the robot: past it on its left
+#: (the arm reaches out to the right), to the corner behind it. (A point just beside where the robot
+#: was pushed back to, e.g. (-3.6, 0.6), leaves the person standing in front of it for good.)
+PASSING_WAYPOINT = (-3.8, 2.6)
 
 
-def adversary_standoff_scene(standoff_m: float = ADVERSARY_STANDOFF_M) -> dict[str, Any]:
-    """Fig. 8 with a person who walks at the robot but stops ``standoff_m`` short of its base (the
-    stock scene's adversary, ``crowd.adversary_standoff`` 0, walks on until it touches the robot)."""
-    return {"extends": stock("fig8_adversarial"), "world": {"crowd": {"adversary_standoff": standoff_m}}}
+def adversary_passing_scene() -> dict[str, Any]:
+    """Fig. 8 with a person who, after blocking the robot, walks on *past* it to the far side of the room
+    (the paper's "both agents proceed while avoiding each other") instead of off to the wall."""
+    walker = {"waypoints": [list(PASSING_WAYPOINT)], "route": "once"}
+    return {"extends": stock("fig8_adversarial"), "world": {"walkers": {"adversary": walker}}}
 
 
 #: Stretch 3: how far to the side of its base (the arm reaches out to the right) the EE is picked and placed, m.

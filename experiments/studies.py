@@ -18,7 +18,7 @@ from typing import Any
 from experiments.scenes import (
     FIG8_GOAL,
     ROBOT_SCENE,
-    adversary_standoff_scene,
+    adversary_passing_scene,
     SHORT_GOAL,
     SHORT_TIMEOUT_S,
     crossing_scene,
@@ -116,25 +116,27 @@ def study_b(preset: str) -> list[RunSpec]:
 
 
 # ------------------------------------------------------------------ Study C
-#: Runs per method of the Fig. 8 variant whose person stops short of the robot.
-C_STANDOFF_TRIALS = 3
+#: Runs per method of the Fig. 8 variant whose person walks on past the robot after blocking it.
+C_PASSING_TRIALS = 3
 
 
 def study_c(preset: str) -> list[RunSpec]:
-    """Stretch 3 against an adversarial person, sm2ith vs cvmm."""
+    """Stretch 3 against an adversarial person (``deploy/scenes/fig8_adversarial.yaml``: they walk at
+    the robot, stop at a short personal distance, block it for a while, then leave), sm2ith vs cvmm."""
     seeds = {"full": range(5), "quick": range(1), "smoke": range(1)}[preset]
     methods = ("sm2ith", "cvmm") if preset != "smoke" else ("sm2ith",)
-    # the small presets keep the goal but stop the mission early: the retreat starts ~8 s in
-    timeout = {"full": None, "quick": 45.0, "smoke": 30.0}[preset]
+    # the small presets keep the goal but stop the mission earlier (unhindered the robot needs ~32 s;
+    # the person blocks it from ~9 s to ~15 s)
+    timeout = {"full": None, "quick": 75.0, "smoke": 40.0}[preset]
     variant = "" if timeout is None else f"t{timeout:.0f}"
     data = None if timeout is None else short_variant("fig8_adversarial", goal=FIG8_GOAL, timeout_s=timeout)
     scene = "fig8_adversarial" + (f"_{variant}" if variant else "")
     runs = [RunSpec("C", "adversarial", "stretch3", 1, method, seed, scene, max_humans=1, scene_data=data,
                     variant=variant) for method in methods for seed in seeds]  # fmt: skip
-    if preset == "full":  # beyond the stock scene: a person who stops short of the robot instead of touching it
-        runs += [RunSpec("C", "adversarial_standoff", "stretch3", 1, method, seed, "fig8_adversarial_standoff",
-                         max_humans=1, scene_data=adversary_standoff_scene()) for method in methods
-                 for seed in range(C_STANDOFF_TRIALS)]  # fmt: skip
+    if preset == "full":  # beyond the stock scene: after blocking, the person walks on past the robot
+        runs += [RunSpec("C", "adversarial_passing", "stretch3", 1, method, seed, "fig8_adversarial_passing",
+                         max_humans=1, scene_data=adversary_passing_scene()) for method in methods
+                 for seed in range(C_PASSING_TRIALS)]  # fmt: skip
     return runs
 
 

@@ -5,6 +5,10 @@ world's ground truth — collisions, the closest approach and the time in a pers
 are computed from it (:mod:`services.evaluator.metrics`), never from the controller's own view —,
 the controller's plans (solver step times) and commands, the driver's safety status and the
 sequencer's mission events, and writes ``<--out>/summary.json`` every ``--write-s`` and when it
-stops. ``python -m services.evaluator.session`` runs a whole scenario and prints the summary
+stops. Events it missed (it subscribed after the sequencer sent ``started``) it asks the sequencer's
+event history for (:mod:`services.sequencer.history`). Next to the summary it keeps
+``evaluator_state.json``, everything accumulated so far: an evaluator restarted by the same launcher
+goes on from it (``--restore auto``) instead of overwriting the summary with an empty history.
+``python -m services.evaluator.session`` runs a whole scenario and prints the summary
 (that is ``make run``).
 """

@@ -30,6 +30,8 @@ import robots
 from schemas import MissionEvent, Plan, RobotCommand, SafetyStatus, StaticObstacles, WorldGroundTruth
 
 INTIMATE_SPACE_M = 0.45
+#: Version of :meth:`RunMetrics.state` (a restarted evaluator only takes a state of this version).
+STATE_VERSION = 1
 #: Longest time one ground-truth sample is taken to stand for, s.
 MAX_SAMPLE_S = 0.5
 NS_PER_S = 1e9
@@ -37,7 +39,8 @@ NS_PER_S = 1e9
 
 @dataclass
 class MissionLog:
-    """The mission as its events tell it."""
+    """The mission as its events tell it; events may come late and out of order (from the sequencer's
+    history), each counted once."""
 
     mission_id: str = ""
     status: str = "not started"  # not started | running | done | failed
@@ -47,15 +50,30 @@ class MissionLog:
     ended_wall: float | None = None
     reason: str = ""
     events: list[dict[str, Any]] = field(default_factory=list)
+    _seen: set[tuple[str, int, int]] = field(default_factory=set, repr=False)
 
-    def on_event(self, ev: MissionEvent, wall: float) -> None:
-        self.events.append({"t_s": ev.stamp_ns / NS_PER_S, "event": ev.event, "detail": ev.detail[:300]})
+    def on_event(self, ev: MissionEvent, wall: float) -> bool:
+        """Take one event; False if it was seen already (same kind, stamp and sequence number)."""
+        ident = (ev.event, ev.stamp_ns, ev.seq)
+        if ident in self._seen:
+            return False
+        self._seen.add(ident)
+        self.events.append({"t_s": ev.stamp_ns / NS_PER_S, "event": ev.event, "detail": ev.detail[:300],
+                            "seq": ev.seq})  # fmt: skip
+        self.events.sort(key=lambda e: (e["t_s"], e.get("seq") or 0))
         self.mission_id = ev.mission_id
-        if ev.event == "started" and self.started_ns is None:
-            self.started_ns, self.started_wall, self.status = ev.stamp_ns, wall, "running"
+        if ev.event == "started" and (self.started_ns is None or ev.stamp_ns < self.started_ns):
+            self.started_ns, self.started_wall = ev.stamp_ns, wall
         elif ev.event in ("done", "failed") and self.ended_ns is None:
             self.ended_ns, self.ended_wall, self.status = ev.stamp_ns, wall, ev.event
             self.reason = ev.reason or ""
+        if self.ended_ns is None and self.started_ns is not None:
+            self.status = "running"
+        return True
+
+    @property
+    def has_start(self) -> bool:
+        return self.started_ns is not None
 
     @property
     def time_s(self) -> float | None:
@@ -68,6 +86,17 @@ class MissionLog:
         if self.started_wall is None or self.ended_wall is None:
             return None
         return self.ended_wall - self.started_wall
+
+    def state(self) -> dict[str, Any]:
+        return {"mission_id": self.mission_id, "status": self.status, "started_ns": self.started_ns,
+                "ended_ns": self.ended_ns, "started_wall": self.started_wall, "ended_wall": self.ended_wall,
+                "reason": self.reason, "events": self.events, "seen": sorted(self._seen)}  # fmt: skip
+
+    def restore(self, data: dict[str, Any]) -> None:
+        for name in ("mission_id", "status", "started_ns", "ended_ns", "started_wall", "ended_wall", "reason"):
+            setattr(self, name, data[name])
+        self.events = list(data["events"])
+        self._seen = {(str(k), int(t), int(q)) for k, t, q in data["seen"]}
 
 
 class SafetyLog:
@@ -130,6 +159,26 @@ class SafetyLog:
             self.min_obstacle = min(self.min_obstacle, float(obst.min()))
         self._pending = (bool(contact), bool(centre.size and centre.min() < INTIMATE_SPACE_M))
 
+    _STATE = ("samples", "last_ns", "min_human", "min_obstacle", "collisions", "obstacle_collisions",
+              "collision_time_s", "intimate_time_s")
+
+    def state(self) -> dict[str, Any]:
+        """What :meth:`restore` needs to go on where this log stopped (JSON-ready; inf as None)."""
+        out = {name: getattr(self, name) for name in self._STATE}
+        out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+        return out | {"robot": self.robot.name if self.robot else None, "in_contact": sorted(self._in_contact),
+                      "obstacle_contact": sorted(self._obstacle_contact),
+                      "pending": list(self._pending) if self._pending else None}  # fmt: skip
+
+    def restore(self, data: dict[str, Any]) -> None:
+        for name in self._STATE:
+            value = data[name]
+            setattr(self, name, math.inf if value is None and name.startswith("min_") else value)
+        if data.get("robot"):
+            self.set_robot(data["robot"])
+        self._in_contact, self._obstacle_contact = set(data["in_contact"]), set(data["obstacle_contact"])
+        self._pending = tuple(data["pending"]) if data.get("pending") else None
+
     def _account(self, dt: float) -> None:
         """Credit the previous sample with the time until this one."""
         if self._pending is None:
@@ -166,6 +215,19 @@ class SolverLog:
         if self.last_command_ns is None or cmd.stamp_ns > self.last_command_ns:
             self.last_command_ns = cmd.stamp_ns
 
+    def state(self) -> dict[str, Any]:
+        return {"step_ms": [round(x, 3) for x in self.step_ms], "statuses": dict(self.statuses),
+                "methods": dict(self.methods), "commands": self.commands, "holds": self.holds,
+                "sources": dict(self.sources), "last_command_ns": self.last_command_ns,
+                "max_gap_s": self.max_gap_s}  # fmt: skip
+
+    def restore(self, data: dict[str, Any]) -> None:
+        self.step_ms = [float(x) for x in data["step_ms"]]
+        self.statuses, self.methods = Counter(data["statuses"]), Counter(data["methods"])
+        self.commands, self.holds = int(data["commands"]), int(data["holds"])
+        self.sources = Counter(data["sources"])
+        self.last_command_ns, self.max_gap_s = data["last_command_ns"], float(data["max_gap_s"])
+
     def percentile(self, q: float) -> float | None:
         return float(np.percentile(self.step_ms, q)) if self.step_ms else None
 
@@ -189,8 +251,32 @@ class RunMetrics:
             self.safety_states[status.state] += 1
             self._last_safety = status.state
 
-    def on_event(self, ev: MissionEvent) -> None:
-        self.mission.on_event(ev, time.monotonic())
+    def on_event(self, ev: MissionEvent) -> bool:
+        """Take a mission event (live or from the sequencer's history); False if already counted."""
+        return self.mission.on_event(ev, time.monotonic())
+
+    def state(self) -> dict[str, Any]:
+        """Everything accumulated so far (JSON-ready): a restarted evaluator goes on from it (:meth:`restore`)."""
+        return {"version": STATE_VERSION, "labels": self.labels, "mission": self.mission.state(),
+                "safety": self.safety.state(), "solver": self.solver.state(), "interventions": self.interventions,
+                "safety_states": dict(self.safety_states), "last_safety": self._last_safety,
+                "started_wall": self.started_wall}  # fmt: skip
+
+    def restore(self, data: dict[str, Any]) -> None:
+        """Go on from a :meth:`state` (``ValueError`` naming what is wrong if it does not fit)."""
+        if not isinstance(data, dict) or data.get("version") != STATE_VERSION:
+            raise ValueError(f"evaluator state: version {data.get('version') if isinstance(data, dict) else None!r}, "
+                             f"expected {STATE_VERSION}")  # fmt: skip
+        try:
+            self.mission.restore(data["mission"])
+            self.safety.restore(data["safety"])
+            self.solver.restore(data["solver"])
+            self.interventions = int(data["interventions"])
+            self.safety_states = Counter(data["safety_states"])
+            self._last_safety = str(data["last_safety"])
+            self.started_wall = float(data["started_wall"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"evaluator state: {type(exc).__name__}: {exc}") from None
 
     def summary(self) -> dict[str, Any]:
         """The run's numbers (JSON-ready; distances None when nothing was measured)."""

@@ -8,6 +8,9 @@ place it -> "placed", return the base to the start -> "done") and randomized pic
 levels stay within tolerance for its hold time, and fails the mission after its timeout, with a reason.
 
 Publishes ``TaskHierarchy`` on every change and every ``--republish-s`` (so a late joiner gets it) and
-``MissionEvent`` (started, task_switched, picked, placed, done, failed); exits 0 after "done", 1 after
+``MissionEvent`` (started, task_switched, picked, placed, done, failed; reliably, and every one kept
+for late joiners: a query on ``mission/events/history`` returns them all, :mod:`~services.sequencer.history`);
+a base line stuck at its end beside the goal re-anchors at the base (:mod:`~services.sequencer.runner`);
+exits 0 after "done", 1 after
 "failed", 2 if the mission cannot be loaded (e.g. a target beyond the robot's reach).
 """

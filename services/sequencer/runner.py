@@ -13,6 +13,15 @@ on the node's clock):
 3. fails the mission when the phase has run longer than ``timeout_s``, saying which levels were
    still out of tolerance (or which object never appeared).
 
+A base line re-anchors when its base is stuck at the line's end beside the goal: projected onto
+the line, the base has reached the goal, but it is still farther from it than the phase's tolerance,
+for :data:`REANCHOR_S`. The line then starts where the base is (it points at the goal). Why: the
+controller's reference point stops at the goal and its heading term holds the line's direction, so a
+differential-drive base pushed sideways off the line (dodging people) ends parallel to it, 0.1-0.2 m
+beside the goal, where no motion within its 1 s horizon lowers the cost (it would have to turn away
+first): it stays there until the phase times out. A line from the base to the goal turns it to face
+the goal and drive the rest.
+
 Errors: EE position (world or base frame) and base position are Euclidean distances to the target,
 a base line's is the distance to its goal, an arm posture's the largest joint error.
 """
@@ -33,6 +42,8 @@ from services.sequencer.mission import (
 
 #: Two resolved targets closer than this (m or rad) count as the same hierarchy (no re-publish).
 TARGET_EPS = 1e-3
+#: A base line whose base has sat at its end beside the goal (out of tolerance) this long re-anchors, s.
+REANCHOR_S = 1.5
 
 
 class MissingObject(LookupError):
@@ -63,6 +74,7 @@ class _Context:
     phase_start_xy: tuple[float, float]
     objects: dict[str, list[float]]
     home_arm: list[float]
+    line_starts: dict[str, list[float]] = field(default_factory=dict)  # re-anchored base lines, by level label
 
 
 def _point(ref, ctx: _Context, dims: int) -> list[float]:
@@ -86,7 +98,8 @@ def resolve_level(level, ctx: _Context) -> TaskSpec:
     if isinstance(level, BasePositionLevel):
         return BasePositionTask(**common, target=_point(level.target, ctx, 2))
     if isinstance(level, BaseLineLevel):
-        start, goal = _point(level.start, ctx, 2), _point(level.goal, ctx, 2)
+        start = ctx.line_starts.get(level.label) or _point(level.start, ctx, 2)
+        goal = _point(level.goal, ctx, 2)
         try:
             return BaseLineTask(**common, start=start, goal=goal, cruise_speed=level.cruise_speed)
         except ValueError:  # already at the goal: the line has no direction, hold the position instead
@@ -150,6 +163,9 @@ class MissionRunner:
         self._phase_start_xy: tuple[float, float] = (0.0, 0.0)
         self._missing: str | None = None
         self._waiting_since: int | None = None
+        self._line_starts: dict[str, list[float]] = {}  # re-anchored base lines of this phase
+        self._stuck_since: dict[str, int] = {}  # base lines whose base sits at their end beside the goal
+        self.reanchored: list[str] = []  # what re-anchored, for the service's log (it clears the list)
 
     @property
     def phase(self) -> Phase | None:
@@ -162,7 +178,7 @@ class MissionRunner:
 
     def _context(self) -> _Context:
         return _Context(self._start_xy or (0.0, 0.0), self._phase_start_xy, self.objects,
-                        [float(v) for v in self.robot.home_q[3:]])  # fmt: skip
+                        [float(v) for v in self.robot.home_q[3:]], dict(self._line_starts))  # fmt: skip
 
     def _enter(self, index: int, t_ns: int) -> None:
         self.index = index
@@ -170,6 +186,7 @@ class MissionRunner:
         self.hold_since_ns = None
         self.errors = {}
         self._phase_start_xy = (float(self.state.base_pose[0]), float(self.state.base_pose[1]))
+        self._line_starts, self._stuck_since = {}, {}
 
     # ------------------------------------------------------------------ inputs
     def update(self, t_ns: int, state: RobotState | None = None, objects: dict[str, list[float]] | None = None) -> Output:
@@ -229,11 +246,13 @@ class MissionRunner:
             self._timeout(t_ns, out)
             return
         self._missing = None
+        by_name = {spec.label: spec for spec in specs}
+        self.errors = {name: level_error(by_name[name], self.state, self.robot) for name in phase.complete_when}
+        if self._reanchor(t_ns, by_name, phase):
+            specs = [resolve_level(level, self._context()) for level in phase.levels]
         if not _same(self.hierarchy, specs):
             self.hierarchy = specs
             out.hierarchy = specs
-        by_name = {spec.label: spec for spec in specs}
-        self.errors = {name: level_error(by_name[name], self.state, self.robot) for name in phase.complete_when}
         within = all(self.errors[name] <= tol for name, tol in phase.complete_when.items())
         if not within:
             self.hold_since_ns = None
@@ -243,6 +262,31 @@ class MissionRunner:
             self._complete(t_ns, out)
             return
         self._timeout(t_ns, out)
+
+    def _reanchor(self, t_ns: int, by_name: dict[str, TaskSpec], phase: Phase) -> bool:
+        """Re-anchor the base lines stuck at their end beside the goal (module docstring); whether any did."""
+        base = np.asarray(self.state.base_pose[:2], dtype=float)
+        changed = False
+        for name, tol in phase.complete_when.items():
+            spec = by_name[name]
+            if not isinstance(spec, BaseLineTask) or self.errors[name] <= tol:
+                self._stuck_since.pop(name, None)
+                continue
+            start, goal = np.asarray(spec.start, dtype=float), np.asarray(spec.goal, dtype=float)
+            line = goal - start
+            length = float(np.linalg.norm(line))
+            at_end = length < 1e-9 or float(np.dot(base - start, line)) / length >= length - tol
+            if not at_end:
+                self._stuck_since.pop(name, None)
+                continue
+            since = self._stuck_since.setdefault(name, t_ns)
+            if t_ns - since >= REANCHOR_S * NS_PER_S:
+                self._line_starts[name] = [float(base[0]), float(base[1])]
+                self._stuck_since.pop(name, None)
+                self.reanchored.append(f"{name}: {self.errors[name]:.3f} m beside its goal at its end for "
+                                       f"{REANCHOR_S:g} s; the line now starts at the base {np.round(base, 3).tolist()}")
+                changed = True
+        return changed
 
     def _describe_errors(self) -> str:
         phase = self.phase

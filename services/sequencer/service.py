@@ -21,6 +21,7 @@ from services.runtime import Node, Topic, run_node, service_parser
 from services.runtime.cli import non_negative_float, positive_float
 from services.scene import SceneError, load_scene
 from services.sequencer import __doc__ as SEQUENCER_DOC
+from services.sequencer.history import HISTORY_SUFFIX, EventHistory
 from services.sequencer.mission import (
     EELevel, Mission, MissionError, ObjectRef, load_mission_file, mission_from_section,
 )
@@ -95,7 +96,9 @@ class SequencerService:
         self.args = args
         self.mission_id = runner.mission.id
         self.hierarchy_pub = node.publisher(TaskHierarchy)
-        self.event_pub = node.publisher(MissionEvent)
+        # events are rare and each one matters (a mission time needs `started`): block, never drop them
+        self.event_pub = node.publisher(MissionEvent, reliable=True)
+        self.history = EventHistory(node.session, node.key(MissionEvent, HISTORY_SUFFIX))
         self.lock = threading.Lock()
         self.finished = threading.Event()
         self.t_ns: int | None = None  # stamp of the latest robot state
@@ -159,13 +162,18 @@ class SequencerService:
                                              levels=self.runner.hierarchy))  # fmt: skip
 
     def emit(self, out: Output) -> None:
+        for line in self.runner.reanchored:
+            self.node.log.info("re-anchored base line %s", line)
+        self.runner.reanchored.clear()
         if out.hierarchy is not None:
             self.publish_hierarchy()
             self.node.log.info("hierarchy: %s", " > ".join(f"{s.label} [{s.kind}]" for s in out.hierarchy))
         for event in out.events:
-            self.event_pub.put(MissionEvent(stamp_ns=self.stamp(), mission_id=self.mission_id, event=event.kind,
-                                            active_level_names=event.levels, detail=event.detail[:4096],
-                                            reason=event.reason[:4096] if event.reason else None))  # fmt: skip
+            sent = self.event_pub.put(MissionEvent(stamp_ns=self.stamp(), mission_id=self.mission_id,
+                                                   event=event.kind, active_level_names=event.levels,
+                                                   detail=event.detail[:4096],
+                                                   reason=event.reason[:4096] if event.reason else None))  # fmt: skip
+            self.history.add(sent)
             log = self.node.log.error if event.kind == "failed" else self.node.log.info
             log("event %s: %s%s", event.kind, event.detail, f" - reason: {event.reason}" if event.reason else "")
         if self.runner.finished and not self.finished.is_set():
@@ -210,7 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = service_parser(
         SERVICE, SEQUENCER_DOC,
         inputs=[Topic(RobotState), Topic(WorldObjects, note="positions of the objects to pick")],
-        outputs=[Topic(TaskHierarchy, note="on change and every --republish-s"), Topic(MissionEvent)],
+        outputs=[Topic(TaskHierarchy, note="on change and every --republish-s"), Topic(MissionEvent),
+                 Topic(MissionEvent, HISTORY_SUFFIX, note="queryable: every event so far, for late joiners")],
     )  # fmt: skip
     opts = parser.add_argument_group("sequencer options")
     opts.add_argument("--scene", help="scene name or file (its robot and mission sections)")

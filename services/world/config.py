@@ -61,6 +61,9 @@ class WalkerConfig(_Section):
     dwell_s: float = Field(default=0.0, ge=0, description="stand this long at each waypoint")
     release_delay_s: float = Field(default=0.0, ge=0, description="on_event: wait this long after a release")
     arrive_tol: float = Field(default=0.1, gt=0)
+    block_s: float | None = Field(
+        default=None, ge=0, description="adversarial: after blocking the robot this long (from first reaching its "
+                                        "standoff) walk the waypoints instead (none: stand); default never")
     release_on: list[MissionEventKind] = Field(
         default_factory=lambda: ["started", "task_switched"], description="on_event: mission events that release"
     )
@@ -77,6 +80,7 @@ class WalkerConfig(_Section):
             name=name, start=tuple(self.start), waypoints=tuple(tuple(w) for w in self.waypoints), kind=self.kind,
             speed=self.speed, radius=self.radius, route=self.route, start_delay_s=self.start_delay_s,
             dwell_s=self.dwell_s, release_delay_s=self.release_delay_s, arrive_tol=self.arrive_tol,
+            block_s=self.block_s,
         )  # fmt: skip
 
 

@@ -6,14 +6,20 @@ must not be judged against itself. Three presets, built from two independent cho
 - ``scripted``: follows its waypoint route at its speed and ignores everyone (the paper's instructed
   walkers of Figs. 3 and 6);
 - ``reactive``: follows its route and avoids the other people and the robot (RVO2);
-- ``adversarial``: heads for the robot's base and avoids only at the last moment (RVO2).
+- ``adversarial``: walks straight at the robot's base and avoids only at the last moment (RVO2). It
+  stops ``CrowdConfig.adversary_standoff`` short of the robot's footprint (walking on when the robot
+  backs away), and after blocking the robot for ``block_s`` (counted from when it first got there) it
+  gives up and walks its waypoints like a reactive walker (no waypoints: it stands where it is).
 
 Routes: ``once``, ``loop`` and ``pingpong`` walk the waypoints on their own; ``on_event`` walks to
 the next waypoint (cyclically) each time :meth:`Crowd.release` is called and then stands there, so
 the world can send people across the room each time the robot starts a new leg (the paper's Fig. 6).
 
-Static circular obstacles are given to RVO2 as polygons. The robot base is an RVO2 agent whose position
-and velocity are overwritten with the real robot's at every step. Pure logic, no I/O.
+Static circular obstacles are given to RVO2 as polygons. The robot is a set of RVO2 agents whose
+positions and velocities are overwritten with the real robot's at every step: its base disc, and its
+*footprint* - the arm's collision spheres projected onto the floor (a circle per ``footprint_radii``
+entry, see :meth:`Crowd.step`), so that people walk round an arm reaching out, not into it. Pure
+logic, no I/O.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ import numpy as np
 import pyrvo
 
 WalkerKind = Literal["scripted", "reactive", "adversarial"]
+#: An adversary within this of its standoff counts as having reached the robot (its block timer starts), m.
+ADVERSARY_REACHED_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,7 @@ class WalkerSpec:
     dwell_s: float = 0.0  # stand still this long at each waypoint
     release_delay_s: float = 0.0  # on_event: wait this long after each release before walking
     arrive_tol: float = 0.1  # m: a waypoint counts as reached within this distance
+    block_s: float | None = None  # adversarial: give up this long after first reaching the robot (None: never)
 
     def __post_init__(self) -> None:
         if not (self.speed > 0 and self.radius > 0 and math.isfinite(self.speed)):
@@ -54,6 +63,8 @@ class WalkerSpec:
                 raise ValueError(f"walker {self.name!r}: {what} must be >= 0, got {value}")
         if self.kind != "adversarial" and not self.waypoints:
             raise ValueError(f"walker {self.name!r}: a {self.kind} walker needs waypoints")
+        if self.block_s is not None and not (self.block_s >= 0 and math.isfinite(self.block_s)):
+            raise ValueError(f"walker {self.name!r}: block_s must be >= 0 (or None), got {self.block_s}")
 
     @property
     def reacts(self) -> bool:
@@ -80,7 +91,7 @@ class CrowdConfig:
     max_neighbors: int = 10
     time_horizon: float = 2.0
     time_horizon_obst: float = 1.0
-    adversary_standoff: float = 0.0  # m: an adversary stops pushing this close to the robot base surface
+    adversary_standoff: float = 0.0  # m: an adversary stops pushing this close to the robot's footprint
     perturbation: float = 0.05  # m/s: random nudge of a reacting walker's preferred velocity (breaks
     #                              the symmetric deadlocks of pure ORCA, as people do)
     seed: int = 0
@@ -94,6 +105,8 @@ class _Walker:
     direction: int = 1  # +1 forward along the route, −1 back (pingpong)
     wait_s: float = 0.0
     finished: bool = False
+    blocking_since: float | None = None  # adversarial: when it first reached the robot, s
+    gave_up: bool = False  # adversarial: stopped blocking, walks its waypoints now
 
 
 @dataclass
@@ -105,6 +118,8 @@ class Crowd:
     robot_radius: float = 0.5
     config: CrowdConfig = field(default_factory=CrowdConfig)
     time_s: float = 0.0
+    #: Radii of the robot's footprint circles (the arm's spheres), one RVO2 agent each; see :meth:`step`.
+    footprint_radii: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         c = self.config
@@ -112,9 +127,11 @@ class Crowd:
         self._sim.set_time_step(c.dt)
         self._rng = np.random.default_rng(c.seed)
         self._walkers: list[_Walker] = []
+        # the robot's footprint agents must not crowd the other people out of a walker's neighbours
+        neighbours = c.max_neighbors + len(self.footprint_radii)
         for spec in self.walkers:
             agent = self._sim.add_agent(
-                tuple(map(float, spec.start)), c.neighbor_dist, c.max_neighbors, c.time_horizon, c.time_horizon_obst,
+                tuple(map(float, spec.start)), c.neighbor_dist, neighbours, c.time_horizon, c.time_horizon_obst,
                 spec.radius, 1.5 * spec.speed, (0.0, 0.0),
             )
             holding = spec.route == "on_event"  # stands at its start until the first release
@@ -124,6 +141,12 @@ class Crowd:
             (1e3, 1e3), c.neighbor_dist, c.max_neighbors, c.time_horizon, c.time_horizon_obst,
             self.robot_radius, 10.0, (0.0, 0.0),
         )
+        self._footprint = [
+            self._sim.add_agent(self._parked(i), c.neighbor_dist, c.max_neighbors, c.time_horizon,
+                                c.time_horizon_obst, float(r), 10.0, (0.0, 0.0))
+            for i, r in enumerate(self.footprint_radii)
+        ]  # fmt: skip
+        self._robot_circles = np.zeros((0, 3))  # (x, y, r) of the robot's parts now: base disc, footprint
         for obs in self.obstacles:
             self._sim.add_obstacle([(x, y) for x, y in obs.polygon()])
         if self.obstacles:
@@ -145,6 +168,18 @@ class Crowd:
         v = self._sim.get_agent_velocity(agent)
         return (v.x, v.y)
 
+    @staticmethod
+    def _parked(i: int) -> tuple[float, float]:
+        """Where an unused footprint agent waits: far away, apart from the others."""
+        return (-1e3 - 10.0 * i, -1e3)
+
+    def robot_gap(self, xy, radius: float) -> float:
+        """Distance from a person of ``radius`` at ``xy`` to the robot's base disc or footprint (< 0: overlap)."""
+        if not len(self._robot_circles):
+            return math.inf
+        c = self._robot_circles
+        return float(np.min(np.hypot(c[:, 0] - xy[0], c[:, 1] - xy[1]) - c[:, 2]) - radius)
+
     # ------------------------------------------------------------------ step
     def _preferred_velocity(self, w: _Walker, robot_xy: np.ndarray) -> np.ndarray:
         spec = w.spec
@@ -152,11 +187,18 @@ class Crowd:
         if w.wait_s > 0 or w.finished:
             w.wait_s = max(0.0, w.wait_s - self.config.dt)
             return np.zeros(2)
-        if spec.kind == "adversarial":
-            to_robot = robot_xy - here
-            gap = np.linalg.norm(to_robot) - spec.radius - self.robot_radius
+        if spec.kind == "adversarial" and not w.gave_up:
+            gap = self.robot_gap(here, spec.radius)
+            if gap <= self.config.adversary_standoff + ADVERSARY_REACHED_M and w.blocking_since is None:
+                w.blocking_since = self.time_s
+            if spec.block_s is not None and w.blocking_since is not None and \
+                    self.time_s - w.blocking_since >= spec.block_s:
+                w.gave_up = True  # walks its waypoints from now on (none: stands where it is)
+                w.finished = not spec.waypoints
+                return np.zeros(2)
             if gap <= self.config.adversary_standoff:
                 return np.zeros(2)
+            to_robot = robot_xy - here
             return spec.speed * to_robot / max(np.linalg.norm(to_robot), 1e-9)
         goal = np.array(spec.waypoints[w.target])
         offset = goal - here
@@ -181,6 +223,22 @@ class Crowd:
             released.append(w.spec.name)
         return released
 
+    def _place(self, agent: int, xy: np.ndarray, velocity: np.ndarray) -> None:
+        self._sim.set_agent_position(agent, tuple(map(float, xy)))
+        self._sim.set_agent_velocity(agent, tuple(map(float, velocity)))
+        self._sim.set_agent_pref_velocity(agent, tuple(map(float, velocity)))
+
+    def _footprint_rows(self, footprint) -> tuple[np.ndarray, np.ndarray]:
+        if footprint is None:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        centres, velocities = (np.asarray(a, dtype=float).reshape(-1, 2) for a in footprint)
+        if len(centres) != len(velocities) or len(centres) > len(self._footprint):
+            raise ValueError(f"footprint: {len(centres)} centres and {len(velocities)} velocities for "
+                             f"{len(self._footprint)} footprint slots")  # fmt: skip
+        if not (np.all(np.isfinite(centres)) and np.all(np.isfinite(velocities))):
+            raise ValueError("footprint centres/velocities must be finite")
+        return centres, velocities
+
     @staticmethod
     def _advance_route(w: _Walker) -> None:
         if w.spec.route == "on_event":  # arrived: stand here until the next release
@@ -199,15 +257,27 @@ class Crowd:
         else:
             w.finished = True
 
-    def step(self, robot_xy, robot_velocity) -> None:
-        """Advance everyone by ``config.dt`` with the robot base at ``robot_xy`` moving at ``robot_velocity``."""
+    def step(self, robot_xy, robot_velocity, footprint=None) -> None:
+        """Advance everyone by ``config.dt`` with the robot base at ``robot_xy`` moving at ``robot_velocity``.
+
+        ``footprint``: ``(centres, velocities)``, k x 2 each (k <= ``len(footprint_radii)``; slot i has
+        radius ``footprint_radii[i]``), the robot's other floor circles now; None or fewer rows: the rest
+        stay parked far away.
+        """
         robot_xy = np.asarray(robot_xy, dtype=float)
         robot_velocity = np.asarray(robot_velocity, dtype=float)
         if not (np.all(np.isfinite(robot_xy)) and np.all(np.isfinite(robot_velocity))):
             raise ValueError("robot position/velocity must be finite")
-        self._sim.set_agent_position(self._robot, tuple(map(float, robot_xy)))
-        self._sim.set_agent_velocity(self._robot, tuple(map(float, robot_velocity)))
-        self._sim.set_agent_pref_velocity(self._robot, tuple(map(float, robot_velocity)))
+        self._place(self._robot, robot_xy, robot_velocity)
+        circles = [(robot_xy[0], robot_xy[1], self.robot_radius)]
+        centres, velocities = self._footprint_rows(footprint)
+        for i, agent in enumerate(self._footprint):
+            if i < len(centres):
+                self._place(agent, centres[i], velocities[i])
+                circles.append((centres[i][0], centres[i][1], self.footprint_radii[i]))
+            else:
+                self._place(agent, np.array(self._parked(i)), np.zeros(2))
+        self._robot_circles = np.array(circles, dtype=float).reshape(-1, 3)
         prefs = []
         for w in self._walkers:
             pref = self._preferred_velocity(w, robot_xy)

@@ -1,10 +1,14 @@
-"""The robot base as one disc in the plane: what the simulated people (RVO2) and the open-loop ORCA
-predictor see of the robot.
+"""The robot in the plane: what the simulated people (RVO2) and the open-loop ORCA predictor see of it.
 
-The disc encloses the robot model's base collision spheres (they are fixed to the base, so their
-offsets in the base frame are read once at the home configuration). Its centre and velocity come from
-a :class:`~schemas.RobotState`: base pose, and the planar base velocity ``base_velocity_world(q, ν)``
-plus the yaw rate's contribution at the disc centre. Pure numerics, no I/O.
+- :class:`BaseDisc`: one disc enclosing the robot model's base collision spheres (they are fixed to
+  the base, so their offsets in the base frame are read once at the home configuration). Its centre
+  and velocity come from a :class:`~schemas.RobotState`: base pose, and the planar base velocity
+  ``base_velocity_world(q, ν)`` plus the yaw rate's contribution at the disc centre.
+- :class:`Footprint`: the arm's collision spheres that can reach beyond that disc, projected onto the
+  floor (people are vertical cylinders: an arm reaching out at any height is in their way), at the
+  state's true configuration; their velocities by finite differences between states.
+
+Pure numerics, no I/O.
 """
 
 from __future__ import annotations
@@ -66,12 +70,63 @@ class BaseMotion:
         return self.position + dt * self.velocity
 
 
+#: Longest time a footprint finite difference may span, s (older: the base's rigid motion instead).
+MAX_DIFFERENCE_S = 0.5
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """The robot's non-base collision spheres that can stick out of the base disc, as floor circles."""
+
+    indices: tuple[int, ...]  # columns of ``model.sphere_centers``
+    radii: tuple[float, ...]
+
+    @classmethod
+    def of(cls, model: RobotModel, disc: BaseDisc, samples: int = 24, seed: int = 0) -> Footprint:
+        """The spheres that leave ``disc`` at the home posture or at any of ``samples`` random arm
+        postures within the joint limits (the mast of a Stretch, say, never does: it is left out)."""
+        rng = np.random.default_rng(seed)
+        lo, hi = np.asarray(model.q_min, dtype=float)[3:], np.asarray(model.q_max, dtype=float)[3:]
+        lo, hi = np.where(np.isfinite(lo), lo, -math.pi), np.where(np.isfinite(hi), hi, math.pi)
+        postures = [np.asarray(model.home_q, dtype=float)[3:]] + [rng.uniform(lo, hi) for _ in range(samples)]
+        radii = np.asarray(model.sphere_radii, dtype=float)
+        out = np.zeros(radii.size, dtype=bool)
+        for arm in postures:
+            q = np.concatenate([np.zeros(3), arm])
+            xy = np.asarray(model.sphere_centers_numeric(q), dtype=float)[:2]
+            out |= np.hypot(xy[0] - disc.offset[0], xy[1] - disc.offset[1]) + radii > disc.radius + 1e-6
+        chosen = [i for i in range(model.n_base_spheres, radii.size) if out[i]]
+        return cls(tuple(chosen), tuple(float(radii[i]) for i in chosen))
+
+    def centres(self, model: RobotModel, q) -> np.ndarray:
+        """World xy of the circles at configuration ``q`` (k x 2)."""
+        if not self.indices:
+            return np.zeros((0, 2))
+        xy = np.asarray(model.sphere_centers_numeric(np.asarray(q, dtype=float)), dtype=float)[:2]
+        return xy[:, list(self.indices)].T.copy()
+
+
+@dataclass(frozen=True)
+class FootprintMotion:
+    """Where the footprint circles are and how they move at ``stamp_ns``."""
+
+    stamp_ns: int
+    centres: np.ndarray  # (k, 2)
+    velocities: np.ndarray  # (k, 2)
+
+    def at(self, t_ns: int, max_extrapolation_s: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+        """(centres, velocities) extrapolated at constant velocity to ``t_ns``."""
+        dt = min(max((t_ns - self.stamp_ns) * 1e-9, 0.0), max_extrapolation_s)
+        return self.centres + dt * self.velocities, self.velocities
+
+
 class RobotBaseReader:
     """Turns :class:`RobotState` messages of one robot into :class:`BaseMotion` (checks sizes and name)."""
 
     def __init__(self, robot_name: str) -> None:
         self.model = get_robot(robot_name)
         self.disc = BaseDisc.of(self.model)
+        self.footprint = Footprint.of(self.model, self.disc)
         self._omega = self.model.velocity_names.index("omega")
 
     @property
@@ -97,6 +152,23 @@ class RobotBaseReader:
             state.stamp_ns, self.disc.center(pose), self.disc.velocity(pose, v_base, state.nu[self._omega]),
             self.disc.radius,
         )
+
+    def footprint_motion(self, state: RobotState, previous: FootprintMotion | None = None) -> FootprintMotion:
+        """The footprint circles in ``state``; velocities from ``previous`` (finite differences, which
+        include the arm's own motion), else the base's rigid motion (call :meth:`check` first)."""
+        centres = self.footprint.centres(self.model, state.q)
+        dt = None if previous is None else (state.stamp_ns - previous.stamp_ns) * 1e-9
+        if dt is not None and 0.0 < dt <= MAX_DIFFERENCE_S and previous.centres.shape == centres.shape:
+            return FootprintMotion(state.stamp_ns, centres, (centres - previous.centres) / dt)
+        v_base = np.asarray(self.model.base_velocity_world(state.q, state.nu), dtype=float).reshape(-1)[:2]
+        r = centres - np.asarray(state.base_pose[:2], dtype=float)
+        omega = float(state.nu[self._omega])
+        return FootprintMotion(state.stamp_ns, centres, v_base + omega * np.stack([-r[:, 1], r[:, 0]], axis=1))
+
+    def footprint_at_rest(self, q, stamp_ns: int = 0) -> FootprintMotion:
+        """The footprint standing still at configuration ``q``."""
+        centres = self.footprint.centres(self.model, q)
+        return FootprintMotion(stamp_ns, centres, np.zeros_like(centres))
 
     def motion_at_rest(self, base_pose, stamp_ns: int = 0) -> BaseMotion:
         """The disc standing still at ``base_pose`` (before any state has arrived)."""

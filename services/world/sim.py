@@ -3,7 +3,8 @@
 :class:`WorldSim` keeps time as an integer count of physics steps, so that stamps are exact
 multiples of the physics step and one control period is exactly ``physics_steps_per_period`` steps.
 It measures a mocap frame every ``physics_steps_per_frame`` steps. The robot is what the last
-:meth:`WorldSim.set_robot` said: its base disc moves on at the reported velocity until the next state.
+:meth:`WorldSim.set_robot` said: its base disc and its arm's floor footprint (the people avoid both)
+move on at the reported velocities until the next state.
 Everything random is drawn from generators seeded by ``seed``: the same seed and the same robot
 states and mission events give the same frames.
 """
@@ -29,7 +30,7 @@ from schemas import (
 )
 from services.world.config import RobotStart, WorldSection
 from services.world.crowd import Crowd, Mocap
-from services.world.robot_base import BaseMotion, RobotBaseReader
+from services.world.robot_base import BaseMotion, FootprintMotion, RobotBaseReader
 
 log = logging.getLogger("sm2ith.world")
 
@@ -77,11 +78,13 @@ class WorldSim:
         self.crowd = Crowd(
             section.walker_specs(), section.circle_obstacles(), robot_radius=self.robot.disc.radius,
             config=section.crowd.crowd_config(self.dt_ns * 1e-9, crowd_seed),
+            footprint_radii=self.robot.footprint.radii,
         )  # fmt: skip
         self.mocap = Mocap(noise_std=section.mocap.noise_std, dropout=section.mocap.dropout, seed=mocap_seed)
         self.radii = [w.radius for _, w in walkers]
         self.base: BaseMotion = self.robot.motion_at_rest(robot_start.start)
         self.robot_q: list[float] = self.robot.start_q(robot_start.start)
+        self.footprint: FootprintMotion = self.robot.footprint_at_rest(self.robot_q)
         self.ee_position: np.ndarray | None = None
         self.objects = {name: SimObject(np.array(o.position, dtype=float)) for name, o in section.objects.items()}
 
@@ -93,6 +96,7 @@ class WorldSim:
     def set_robot(self, state: RobotState) -> None:
         """Take the robot's state (``ValueError`` naming the field if it is not this robot's)."""
         self.base = self.robot.motion(state)
+        self.footprint = self.robot.footprint_motion(state, self.footprint)
         self.robot_q = list(state.q)
         self.ee_position = np.array(state.ee_position, dtype=float)
         for obj in self.objects.values():
@@ -145,7 +149,7 @@ class WorldSim:
         per_frame = self.section.physics_steps_per_frame
         for _ in range(steps):
             robot_xy = self.base.position_at(self.now_ns)
-            self.crowd.step(robot_xy, self.base.velocity)
+            self.crowd.step(robot_xy, self.base.velocity, self.footprint.at(self.now_ns))
             self.tick += 1
             if self.tick % per_frame == 0:
                 frames.append(self.measure())

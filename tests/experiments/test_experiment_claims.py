@@ -63,3 +63,14 @@ def test_claim_evaluates_all_its_checks():
         RateCheck("all done", {}, lambda r: True)])
     result = claim.evaluate(_records("nav_time_s", [1, 2, 3], [4, 5, 6]))
     assert result.verdict == "reproduced" and len(result.results) == 2
+
+
+def test_a_difference_below_the_checks_minimum_is_only_weak():
+    records = _records("retreat_m", [2.200], [2.208])  # 8 mm less: Cliff's delta -1, but it does not matter
+    check = Check("x", "retreat_m", {"method": "sm2ith"}, {"method": "cvmm"}, "lower", min_difference=0.05)
+    assert check.evaluate(records).outcome == "weak"
+    assert Check("x", "retreat_m", {"method": "sm2ith"}, {"method": "cvmm"}, "lower").evaluate(records).outcome == "yes"
+    clear = _records("retreat_m", [1.0], [2.0])
+    assert check.evaluate(clear).outcome == "yes"
+    with pytest.raises(ValueError, match="min_difference"):
+        Check("x", "retreat_m", {}, {}, "lower", min_difference=-1.0)

@@ -155,3 +155,16 @@ def test_time_within_counts_the_samples_with_someone_close():
     d[3, 0] = 1.0  # inside, standing for 1.7 s capped at 0.5 s
     assert time_within(t, d, radius=1.2) == pytest.approx(0.7)
     assert time_within(t[:1], d[:1]) == 0.0
+
+
+def test_a_re_anchored_line_keeps_the_original_optimal_path():
+    trace, kin = _carry_trace()
+    levels = trace.hierarchies[0][1]
+    moved = [levels[0], levels[1] | {"start": [-1.0, 0.2]}]  # the sequencer re-anchored the line at t = 2
+    trace.hierarchies = [(0.0, levels), (2.0, moved)]
+    assert len(task_intervals(trace, (0.0, 3.0))) == 2
+    # measured against the re-anchored line the swerve at t = 2 would count 0; against the original it is 0.2 m
+    assert measure(trace, kin)["path_deviation_m"] == pytest.approx(3 * 0.2 / 7)
+    other_goal = [levels[0], levels[1] | {"start": [-1.0, 0.2], "goal": [-1.0, 2.0]}]
+    trace.hierarchies = [(0.0, levels), (2.0, other_goal)]  # a new leg: its own start
+    assert measure(trace, kin)["path_deviation_m"] != pytest.approx(3 * 0.2 / 7)

@@ -73,7 +73,7 @@ def test_centre_standoff_is_reach_from_the_target_towards_the_rooms_axis():
 def test_cli_lists_runs_and_rejects_bad_arguments(capsys):
     assert main(["--list", "--quick", "--study", "C"]) == 0
     out = capsys.readouterr().out
-    assert "C-adversarial-t45-stretch3-1h-sm2ith-s0" in out and "2 runs" in out
+    assert "C-adversarial-t75-stretch3-1h-sm2ith-s0" in out and "2 runs" in out
     with pytest.raises(SystemExit) as exc:
         main(["--jobs", "0"])
     assert exc.value.code == 2

@@ -2,9 +2,10 @@
 real full stack (every service its own process, lockstep, each run on its own router port, two at a
 time), then writes metrics.csv, the box plots and report.md of every study.
 
-Every run must end by itself - its mission done, or failed with a stated reason - and, except in
-Study C, without a collision. Study C's stock adversarial person walks into the robot until it
-touches it (crowd.adversary_standoff 0), so there the test asserts instead that the report says so.
+Every run must end by itself - its mission done, or failed with a stated reason - without a collision.
+In Study C the person walking at the robot (deploy/scenes/fig8_adversarial.yaml: they stop short of it,
+block it for a while, then leave) must make the robot back away, and the robot must then resume
+progress towards its target.
 """
 
 from __future__ import annotations
@@ -39,16 +40,14 @@ def test_smoke_suite_runs_every_study_and_writes_its_outputs(tmp_path):
             assert r["status"] == "done" or r["status"].startswith("failed: "), r["status"]
             assert r["trace_error"] is None, r["trace_error"]  # the recording was read
             assert r["solver_p50_ms"] is not None and r["min_human_distance_m"] is not None
-            if study != "C":
-                assert r["collisions"] == 0, f"{r['run_id']}: {r['collisions']} collisions"
+            assert r["collisions"] == 0, f"{r['run_id']}: {r['collisions']} collisions"
+            if study == "C":
+                assert r["retreated"] is True and r["resumed"] is True, r
         pngs = list(folder.glob("*.png"))
         assert pngs and all(p.stat().st_size > 10_000 for p in pngs), study
         report = (folder / "report.md").read_text()
         assert len(report) > 1000 and "## Verdicts" in report
-        if study == "C":
-            collided = sum(r["collisions"] or 0 for r in records)
-            expected = "No run collides with a person. | " + ("reproduced" if collided == 0 else "not reproduced")
-            assert expected in report
+        assert "No run collides with a person. | reproduced" in report
     index = (out / "README.md").read_text()
     assert all(f"({s}/report.md)" in index for s in STUDIES)
     done = [r for s in STUDIES for r in read_csv(out / s / "metrics.csv") if r["success"]]
