@@ -1,6 +1,8 @@
 """Solver-backend benchmark: the IPOPT reference and the real-time SQP backend, side by side in one process.
 
     python -m bench.solver [--quick] [--out runs/bench] [--backends ipopt sqp] [--seeds 0 1 2]
+        [--only main|sweep] [--robots R..] [--humans H..] [--horizons N..] [--duration S]
+        [--qp-solver auto|dense|sparse] [--step-budget S]
 
 For each case (robot, humans, N) every backend drives the same seeded closed-loop crossing scenario
 (:func:`sm2ith.sim.crossing_scenario`, extended by further walkers beyond three humans) with the same
@@ -8,7 +10,8 @@ controller configuration and warm-start rules; seeds are run backend after backe
 shared machine hit both alike. Printed and written to ``<out>/solver.json``: per backend the full-step
 time (``stats.total_ms``, all levels; the first, cold step left out) median / p95 / max, mean solver
 iterations per step, failures (steps executed from a controller fallback: partial, shifted, rescue,
-braking), the SQP's IPOPT fallbacks, the 100 ms deadline misses of a 10 Hz loop, the ratios to the
+braking), the SQP's IPOPT fallbacks and budget stops (levels executed unconverged but feasible, see
+:mod:`sm2ith.backends.sqp`), the 100 ms deadline misses of a 10 Hz loop, the ratios to the
 reference, and the closed-loop quality (goal, minimum clearance to humans, EE error). A scaling sweep
 (N = 10/20/30, humans 1-8) is plotted to ``<out>/solver_scaling.png``.
 """
@@ -27,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from sm2ith import sim
-from sm2ith.config import ControllerConfig
+from sm2ith.config import REALTIME_STEP_BUDGET_S, ControllerConfig
 from sm2ith.controller import Controller
 
 REFERENCE = "ipopt"
@@ -67,6 +70,10 @@ class BackendRun:
     mean_iterations: float = float("nan")
     failures: int = 0
     ipopt_fallbacks: int = 0
+    budget_stops: int = 0
+    """Level solves returned unconverged but feasible (the SQP's iteration limit or step wall-time budget)."""
+    late_failures: int = 0
+    """Level solves still infeasible when the step budget ran out (the controller's fallbacks took over)."""
     deadline_misses: int = 0
     deadline_miss_pct: float = float("nan")
     goals: str = ""
@@ -81,7 +88,8 @@ class BackendRun:
 
 
 def make_controller(backend: str, robot, n_humans: int, N: int, sqp_options=None) -> Controller:
-    cfg = ControllerConfig(robot=robot.name, max_humans=max(n_humans, 1), max_obstacles=0, N=N, backend=backend)
+    cfg = ControllerConfig(robot=robot.name, max_humans=max(n_humans, 1), max_obstacles=0, N=N, backend=backend,
+                           step_budget=REALTIME_STEP_BUDGET_S)  # fmt: skip
     if backend == "sqp" and sqp_options is not None:
         from sm2ith.backends.sqp import SqpBackend
 
@@ -89,19 +97,25 @@ def make_controller(backend: str, robot, n_humans: int, N: int, sqp_options=None
     return Controller(cfg, robot=robot)
 
 
-def _sqp_fallbacks(ctrl: Controller, tasks) -> int:
-    return sum(s.counters.get("fallbacks", 0) for s in ctrl.hierarchy(tasks).solvers if hasattr(s, "counters"))
+SQP_COUNTERS = {"ipopt_fallbacks": "fallbacks", "budget_stops": "budget_stops", "late_failures": "late_failures"}
+"""BackendRun field -> the SQP solvers' counter it sums (over the main hierarchy's levels)."""
+
+
+def _sqp_counters(ctrl: Controller, tasks) -> dict[str, int]:
+    solvers = [s for s in ctrl.hierarchy(tasks).solvers if hasattr(s, "counters")]
+    return {field_: sum(s.counters.get(key, 0) for s in solvers) for field_, key in SQP_COUNTERS.items()}
 
 
 def run_case(robot, n_humans: int, N: int, backends: list[str], seeds: list[int], duration: float | None,
-             warmup: int, progress=None) -> dict[str, BackendRun]:
-    """Every backend on the same seeded scenarios (seed-major, backend after backend)."""
-    ctrls = {b: make_controller(b, robot, n_humans, N) for b in backends}
+             warmup: int, progress=None, sqp_options=None) -> dict[str, BackendRun]:
+    """Every backend on the same seeded scenarios (seed-major, backend after backend); ``sqp_options``
+    configure the SQP backend (None: its defaults)."""
+    ctrls = {b: make_controller(b, robot, n_humans, N, sqp_options) for b in backends}
     runs = {b: BackendRun(b) for b in backends}
-    per = {b: {"goals": [], "ttg": [], "clear": [], "ee_mean": [], "ee_max": [], "iters": [], "fb0": 0} for b in backends}
+    per = {b: {"goals": [], "ttg": [], "clear": [], "ee_mean": [], "ee_max": [], "iters": [], "fb0": {}} for b in backends}
     for b, ctrl in ctrls.items():  # build everything (and let the SQP compile) before timing anything
         ctrl.hierarchy(scenario(robot, n_humans, seeds[0]).tasks)
-        per[b]["fb0"] = _sqp_fallbacks(ctrl, scenario(robot, n_humans, seeds[0]).tasks)
+        per[b]["fb0"] = _sqp_counters(ctrl, scenario(robot, n_humans, seeds[0]).tasks)
     for seed in seeds:
         sc = scenario(robot, n_humans, seed)
         for b, ctrl in ctrls.items():
@@ -122,7 +136,8 @@ def run_case(robot, n_humans: int, N: int, backends: list[str], seeds: list[int]
         run.median_ms, run.p95_ms, run.max_ms = (float(np.median(t)), float(np.percentile(t, 95)),
                                                  float(np.max(t)))
         run.mean_iterations = float(np.mean(acc["iters"])) if acc["iters"] else float("nan")
-        run.ipopt_fallbacks = _sqp_fallbacks(ctrls[b], scenario(robot, n_humans, seeds[0]).tasks) - acc["fb0"]
+        for key, value in _sqp_counters(ctrls[b], scenario(robot, n_humans, seeds[0]).tasks).items():
+            setattr(run, key, value - acc["fb0"][key])
         run.deadline_misses = int(np.sum(t > DEADLINE_MS))
         run.deadline_miss_pct = 100.0 * run.deadline_misses / max(run.steps, 1)
         run.goals = f"{sum(acc['goals'])}/{len(acc['goals'])}"
@@ -151,7 +166,7 @@ def quality_matches(run: BackendRun, ref: BackendRun, tolerance: float = 0.10) -
 
 def format_table(cases: list[dict]) -> str:
     head = (f"{'robot':<15}{'hum':>4}{'N':>4} {'backend':<8}{'steps':>6}{'median':>8}{'p95':>8}{'max':>8}"
-            f"{'iters':>7}{'fail':>5}{'ipfb':>5}{'>100ms':>8}{'x med':>7}{'x p95':>7}{'goal':>6}"
+            f"{'iters':>7}{'fail':>5}{'ipfb':>5}{'bstop':>6}{'>100ms':>8}{'x med':>7}{'x p95':>7}{'goal':>6}"
             f"{'clear m':>9}{'ee mm':>7}{'ok':>4}")
     lines = [head, "-" * len(head)]
     for case in cases:
@@ -160,7 +175,7 @@ def format_table(cases: list[dict]) -> str:
             ok = "-" if r["quality_ok"] is None else ("yes" if r["quality_ok"] else "NO")
             lines.append(f"{case['robot']:<15}{case['humans']:>4}{case['N']:>4} {b:<8}{r['steps']:>6}"
                          f"{r['median_ms']:>8.1f}{r['p95_ms']:>8.1f}{r['max_ms']:>8.1f}{r['mean_iterations']:>7.1f}"
-                         f"{r['failures']:>5}{r['ipopt_fallbacks']:>5}{r['deadline_miss_pct']:>7.1f}%"
+                         f"{r['failures']:>5}{r['ipopt_fallbacks']:>5}{r.get('budget_stops', 0):>6}{r['deadline_miss_pct']:>7.1f}%"
                          f"{ratio(r['ratio_median'])}{ratio(r['ratio_p95'])}{r['goals']:>6}"
                          f"{r['min_clearance']:>9.3f}{1e3 * r['ee_error_mean']:>7.2f}{ok:>4}")
     return "\n".join(lines)
@@ -246,7 +261,8 @@ def kkt_stages_study(robot, n_humans: int, N: int, stages: list[int], seeds: lis
     from sm2ith.formulation import default_human_params, robot_footprint
     from sm2ith.humans import orca_rollout
 
-    base = ControllerConfig(robot=robot.name, max_humans=max(n_humans, 1), max_obstacles=0, N=N, backend=backend)
+    base = ControllerConfig(robot=robot.name, max_humans=max(n_humans, 1), max_obstacles=0, N=N, backend=backend,
+                            step_budget=REALTIME_STEP_BUDGET_S)  # fmt: skip
     params = default_human_params(base)
     centre, radius = robot_footprint(robot)
     acc = {k: {"ms": [], "dev": [], "dev_max": [], "v0_err": []} for k in ["full", *map(str, stages)]}
@@ -313,7 +329,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kkt-stages", nargs="+", type=int, default=None, metavar="K",
                     help="instead of the cases: the ORCA-KKT stage study (these K against the full horizon; "
                          "3 humans, N = 10, sqp) written to <out>/kkt_stages.json")
-    ap.add_argument("--duration", type=float, default=None, help="--kkt-stages: seconds per run (default: full)")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="seconds per run, for every case (default: each case's own; runs end at the goal)")
+    ap.add_argument("--robots", nargs="+", default=None, help="run only the cases of these robots")
+    ap.add_argument("--qp-solver", choices=["auto", "dense", "sparse"], default=None,
+                    help="the SQP's QP: condensed dense (DAQP), full-space sparse (PIQP), or by size (default)")
+    ap.add_argument("--step-budget", type=float, default=None, metavar="S",
+                    help="the SQP's wall-time budget per control step, s (default: SqpOptions'; 0: none)")
+    ap.add_argument("--humans", nargs="+", type=int, default=None, help="run only the cases with these humans")
+    ap.add_argument("--horizons", nargs="+", type=int, default=None, help="run only the cases with these N")
     args = ap.parse_args(argv)
     from sm2ith.backends import available_backends
 
@@ -338,7 +362,12 @@ def main(argv: list[str] | None = None) -> int:
         print(format_stages(study))
         print(f"results: {out / 'kkt_stages.json'}")
         return 0
-    todo = [c for c in plan(args.quick, args.seeds) if args.only in (None, c["kind"])]
+    todo = [c for c in plan(args.quick, args.seeds) if args.only in (None, c["kind"])
+            and (args.robots is None or c["robot"] in args.robots)
+            and (args.humans is None or c["humans"] in args.humans)
+            and (args.horizons is None or c["N"] in args.horizons)]
+    if args.duration is not None:
+        todo = [dict(c, duration=args.duration) for c in todo]
     models = {name: robots.get_robot(name) for name in {c["robot"] for c in todo}}
     total = 0
     for c in todo:
@@ -346,6 +375,14 @@ def main(argv: list[str] | None = None) -> int:
         for seed in c["seeds"]:
             sc = scenario(models[c["robot"]], c["humans"], seed)
             total += int(round((c["duration"] or sc.duration) / 0.1)) * len(bks)
+    sqp_options = None
+    if args.qp_solver is not None or args.step_budget is not None:
+        from sm2ith.backends.sqp import SqpOptions
+
+        changes = {} if args.qp_solver is None else {"qp_solver": args.qp_solver}
+        if args.step_budget is not None:
+            changes["step_budget"] = args.step_budget if args.step_budget > 0 else None
+        sqp_options = SqpOptions(**changes)
     cases = []
     started = time.time()
     with tqdm(total=total, unit="step", file=sys.stderr) as bar:
@@ -353,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
             bks = [b for b in args.backends if c.get("backends") is None or b in c["backends"]]
             bar.set_description(f"{c['robot']} {c['humans']}h N={c['N']}")
             runs = run_case(models[c["robot"]], c["humans"], c["N"], bks, c["seeds"], c["duration"], args.warmup,
-                            progress=bar.update)
+                            progress=bar.update, sqp_options=sqp_options)
             cases.append({"kind": c["kind"], "robot": c["robot"], "humans": c["humans"], "N": c["N"],
                           "seeds": c["seeds"], "duration_s": c["duration"],
                           "backends": {b: {k: v for k, v in asdict(r).items() if k != "times_ms"}
@@ -363,7 +400,9 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report = {"command": "python -m bench.solver " + " ".join(argv if argv is not None else sys.argv[1:]),
-              "reference": REFERENCE, "deadline_ms": DEADLINE_MS, "wall_s": round(time.time() - started, 1),
+              "reference": REFERENCE, "deadline_ms": DEADLINE_MS,
+              "sqp_options": None if sqp_options is None else asdict(sqp_options),
+              "wall_s": round(time.time() - started, 1),
               "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                           "load_avg": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
               "cases": cases}

@@ -136,6 +136,11 @@ class ControllerConfig:
     time_limit: float = 0.5
     """Wall-time budget per level solve, s (the backend's max wall time; a stopped solve whose iterate is
     feasible may still be used, see ``accept_unconverged``)."""
+    step_budget: float | None = None
+    """Wall-time budget of one whole control step (all levels), s, for backends that keep one (``sqp``:
+    an unconverged but feasible iterate is returned at the budget). None: none — the default, so that
+    lockstep runs and tests do not depend on the machine's load; real-time control sets it
+    (the controller service: :data:`REALTIME_STEP_BUDGET_S`)."""
     human_model: Any = None
     """`sm2ith.humans.HumanModelParams` (None: its defaults)."""
     human_kkt_stages: int | None = None
@@ -169,6 +174,8 @@ class ControllerConfig:
         _check(len(self.weighted_weights) >= 1 and all(w > 0 for w in self.weighted_weights),
                "weighted_weights", self.weighted_weights, "must be a non-empty tuple of positive weights")
         _check(self.time_limit > 0, "time_limit", self.time_limit, "must be > 0")
+        _check(self.step_budget is None or self.step_budget > 0, "step_budget", self.step_budget,
+               "must be None or > 0 (seconds)")
         _check(self.rescue_method in (None, "cvmm", "react"), "rescue_method", self.rescue_method,
                "must be None, 'cvmm' or 'react'")
         _check(self.max_plan_reuse >= 0, "max_plan_reuse", self.max_plan_reuse, "must be >= 0")
@@ -197,6 +204,10 @@ class ControllerConfig:
 
 _NON_STRUCTURAL = frozenset({"validation", "max_constraint_violation", "max_plan_reuse",
                              "time_limit", "human_warm_start", "rescue_method", "accept_unconverged"})
+
+
+#: The step budget of real-time control at 10 Hz: 75 ms of the 100 ms period (the rest: I/O, fallbacks).
+REALTIME_STEP_BUDGET_S = 0.075
 
 
 def _check(ok: bool, name: str, value: Any, why: str) -> None:

@@ -23,7 +23,7 @@ from services.runtime.cli import non_negative_float, non_negative_int, positive_
 from services.runtime.clock import NS_PER_S
 from services.runtime.pubsub import RateLimitedLog
 from sm2ith.backends import available_backends
-from sm2ith.config import METHODS, ControllerConfig
+from sm2ith.config import METHODS, REALTIME_STEP_BUDGET_S, ControllerConfig
 from sm2ith.humans import HumanModelParams
 
 SERVICE = "controller"
@@ -257,7 +257,8 @@ def controller_config(args: argparse.Namespace, robot_name: str) -> ControllerCo
     safety = replace(defaults.safety, human_margin=margin)
     return ControllerConfig(robot=robot_name, method=args.method, N=args.N, dt=args.dt, max_humans=args.max_humans,
                             max_obstacles=args.max_obstacles, backend=args.backend, time_limit=time_limit,
-                            human_model=human_model, safety=safety, human_kkt_stages=args.kkt_stages)  # fmt: skip
+                            human_model=human_model, safety=safety, human_kkt_stages=args.kkt_stages,
+                            step_budget=None if args.lockstep else REALTIME_STEP_BUDGET_S)  # fmt: skip
 
 
 def resolve_robot_name(args: argparse.Namespace) -> str:

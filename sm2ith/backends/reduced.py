@@ -27,6 +27,8 @@ import scipy.sparse.linalg as spla
 
 INDEPENDENT_VARIABLES = ("u", "cbf_slack")
 """Variables of the formulation left free by the equalities (see the module docstring)."""
+SLACK_VARIABLES = "cbf_slack"
+"""The DT-CBF slacks: entering their rows linearly, they can make any point satisfy them (``lift_slacks``)."""
 
 
 class StructureError(ValueError):
@@ -109,8 +111,10 @@ class Linearization:
     JG_S: sp.csc_matrix
     JG_V: sp.csc_matrix
     lu: spla.SuperLU  # factorization of E_S
-    Z: np.ndarray  # (n_S, n_V) = -E_S^{-1} E_V
+    Z: np.ndarray | None  # (n_S, n_V) = -E_S^{-1} E_V (None: not asked for)
     dS0: np.ndarray  # (n_S,) = -E_S^{-1} E: the Newton step of the equalities alone
+    JE_S: sp.csc_matrix | None = None  # the equalities' Jacobian (for full-space QPs)
+    JE_V: sp.csc_matrix | None = None
 
 
 class ReducedNlp:
@@ -161,6 +165,9 @@ class ReducedNlp:
                                                                 nz["E_V"], nz["r_S"], nz["r_V"], nz["G_S"],
                                                                 nz["G_V"]]),
         }
+        blk = nlp.variables.get(SLACK_VARIABLES)
+        self.slack_idx = np.zeros(0, dtype=int) if blk is None else np.arange(blk.start, blk.start + blk.size)
+        self._slack_rows = self._find_slack_rows(E, G, w, p)
         from sm2ith.backends.codegen import compiled
 
         self.evaluators = {k: BufferedFunction(compiled(fn) if k in compile_functions else fn)
@@ -179,6 +186,48 @@ class ReducedNlp:
         if not np.allclose(g1, g2, rtol=1e-8, atol=1e-8 * (1 + np.abs(g1).max(initial=0))):
             raise StructureError("reduced SQP: the cost residuals do not match the cost (f - 1/2||r||^2 is not "
                                  "linear in w)")
+
+    def _find_slack_rows(self, E: ca.SX, G: ca.SX, w: ca.SX, p: ca.SX) -> tuple[np.ndarray, np.ndarray] | None:
+        """(inequality rows, slack index) of the rows ``g(w) + s >= lb`` with one CBF slack ``s`` of unit
+        coefficient, if every row that depends on a slack is of that form and no equality does; else None."""
+        idx = self.slack_idx
+        if not idx.size or not self.ineq.size:
+            return None
+        slacks = w[idx.tolist()]
+        J = ca.jacobian(G, slacks)
+        if ca.depends_on(E, slacks) or ca.depends_on(J, ca.vertcat(w, p)):
+            return None
+        Jn = np.asarray(ca.Function("slack_jacobian", [w, p], [ca.densify(J)])(np.zeros(w.numel()),
+                                                                             np.zeros(p.numel())))
+        rows = np.flatnonzero(np.any(Jn != 0.0, axis=1))
+        if not rows.size:
+            return None
+        ones = np.sum(Jn[rows] != 0.0, axis=1) == 1
+        cols = np.argmax(Jn[rows] != 0.0, axis=1)
+        lifts = ones & (Jn[rows, cols] == 1.0) & np.isfinite(self.lbG[rows]) & ~np.isfinite(self.ubG[rows])
+        if not lifts.all():
+            return None
+        return rows, cols
+
+    @property
+    def can_lift_slacks(self) -> bool:
+        return self._slack_rows is not None
+
+    def lift_slacks(self, w: np.ndarray, G: np.ndarray, ubw: np.ndarray) -> np.ndarray | None:
+        """``w`` with every CBF slack raised to the least value satisfying its rows (None: none needs raising).
+
+        The rows are ``G = g(x) + s >= lb``, so ``s >= lb - (G - s)``; the dependent variables do not depend on
+        the slacks (no equality contains one), so nothing needs restoring afterwards."""
+        rows, cols = self._slack_rows
+        s = w[self.slack_idx]
+        need = s.copy()
+        np.maximum.at(need, cols, self.lbG[rows] - (G[rows] - s[cols]))
+        need = np.minimum(need, ubw[self.slack_idx])
+        if not np.any(need > s):
+            return None
+        out = w.copy()
+        out[self.slack_idx] = need
+        return out
 
     # ------------------------------------------------------------------ assembling
     def compose(self, S: np.ndarray, V: np.ndarray) -> np.ndarray:
@@ -261,22 +310,28 @@ class ReducedNlp:
         return w, res <= tol, max_iter
 
     # ------------------------------------------------------------------ linearization
-    def linearize(self, w: np.ndarray, p: np.ndarray) -> Linearization | None:
-        """Values, Jacobians and the sensitivity Z at ``w`` (None if E_S is singular there)."""
+    def linearize(self, w: np.ndarray, p: np.ndarray, sensitivity: bool = True) -> Linearization | None:
+        """Values, Jacobians and (``sensitivity``) the dense sensitivity Z at ``w`` (None if E_S is singular
+        there); without it, the equalities' sparse Jacobian instead (for a full-space QP)."""
         out = self.evaluators["linearize"](w, p)
         f, grad, r, E, G, es, ev, rs, rv, gs, gv = out
         lu = self._factor(es)
         if lu is None:
             return None
         pat = self.patterns
-        Z = np.zeros((self.n_S, self.n_V), order="F")  # column-major: faster sparse @ Z
-        if self._ev_cols.size:
-            EV = pat["E_V"].dense(ev)[:, self._ev_cols]
-            Z[:, self._ev_cols] = -lu.solve(EV)
+        Z, JE_S, JE_V = None, None, None
+        if sensitivity:
+            Z = np.zeros((self.n_S, self.n_V), order="F")  # column-major: faster sparse @ Z
+            if self._ev_cols.size:
+                EV = pat["E_V"].dense(ev)[:, self._ev_cols]
+                Z[:, self._ev_cols] = -lu.solve(EV)
+        else:
+            JE_S, JE_V = pat["E_S"].csc(es.copy()), pat["E_V"].csc(ev.copy())
         dS0 = -lu.solve(E - self.lbE)
         return Linearization(f=float(f[0]), grad=grad.copy(), r=r.copy(), E=E.copy(), G=G.copy(), dS0=dS0,
                              Jr_S=pat["r_S"].csc(rs.copy()), Jr_V=pat["r_V"].csc(rv.copy()),
-                             JG_S=pat["G_S"].csc(gs.copy()), JG_V=pat["G_V"].csc(gv.copy()), lu=lu, Z=Z)
+                             JG_S=pat["G_S"].csc(gs.copy()), JG_V=pat["G_V"].csc(gv.copy()), lu=lu, Z=Z,
+                             JE_S=JE_S, JE_V=JE_V)
 
     def merit_terms(self, w: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """(f, inequality values, equality residuals) at ``w``."""

@@ -71,8 +71,8 @@ def _step(ctrl: Controller, state, humans, obstacles, tasks):
 def strict_sqp(ridgeback):
     """A controller on the SQP backend without fallback (its own solutions only), 3 humans."""
     cfg = _config(3, "sqp")
-    return Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(fallback="none",
-                                                                                           max_iter=30)))
+    return Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(
+        fallback="none", max_iter=30, step_budget=None)))
 
 
 @pytest.fixture(scope="module")
@@ -117,8 +117,8 @@ def test_sqp_solution_satisfies_every_constraint(ridgeback, strict_sqp, seed):
 
 def test_sqp_matches_ipopt_on_an_easy_case(ridgeback, reference):
     cfg = _config(1, "sqp")
-    fast = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(fallback="none",
-                                                                                           max_iter=30)))
+    fast = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(
+        fallback="none", max_iter=30, step_budget=None)))
     ref = Controller(_config(1), robot=ridgeback)
     state, humans, obstacles, tasks = _scene(ridgeback, 1, 3)
     out_f, _, recs_f = _step(fast, state, humans, obstacles, tasks)
@@ -138,8 +138,8 @@ def test_sqp_matches_ipopt_on_an_easy_case(ridgeback, reference):
 
 def test_not_converged_falls_back_to_ipopt(ridgeback):
     cfg = _config(1, "sqp")
-    one = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(max_iter=1,
-                                                                                          step_tol=1e-12)))
+    one = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(
+        max_iter=1, step_tol=1e-12, fallback="ipopt", step_budget=None)))
     state, humans, obstacles, tasks = _scene(ridgeback, 1, 0)
     out, hier, recs = _step(one, state, humans, obstacles, tasks)
     res = recs[0].calls[-1]["res"]
@@ -152,7 +152,7 @@ def test_not_converged_falls_back_to_ipopt(ridgeback):
 def test_without_fallback_an_unconverged_solve_is_a_budget_stop(ridgeback):
     cfg = _config(1, "sqp")
     ctrl = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(
-        max_iter=1, step_tol=1e-12, fallback="none")))
+        max_iter=1, step_tol=1e-12, fallback="none", step_budget=None)))
     state, humans, obstacles, tasks = _scene(ridgeback, 1, 0)
     _, _, recs = _step(ctrl, state, humans, obstacles, tasks)
     res = recs[0].calls[-1]["res"]

@@ -17,8 +17,8 @@ from tests.sm2ith.test_fast_backend_sqp import _config, _residuals, _scene, _ste
 def _solved(ridgeback, n_humans: int, K: int | None = None):
     """One strict SQP step (no fallback) on the seeded scene: the controller, its hierarchy and recorded solves."""
     cfg = _config(n_humans, "sqp").replace(human_kkt_stages=K)
-    ctrl = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(fallback="none",
-                                                                                           max_iter=30)))
+    ctrl = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(
+        fallback="none", max_iter=30, step_budget=None)))
     state, humans, obstacles, tasks = _scene(ridgeback, n_humans, 0)
     out, hier, recs = _step(ctrl, state, humans, obstacles, tasks)
     return ctrl, out, hier, recs, (state, humans, obstacles, tasks)
@@ -79,7 +79,8 @@ def test_staged_restoration_recovers_from_a_useless_guess(solved3):
 def test_staged_mode_always_gives_a_feasible_converged_solution(ridgeback):
     cfg = _config(3, "sqp")
     ctrl = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(
-        cfg, SqpOptions(fallback="none", max_iter=30, staged_restoration="always")))
+        cfg, SqpOptions(fallback="none", max_iter=30, staged_restoration="always",
+                                                             step_budget=None)))
     state, humans, obstacles, tasks = _scene(ridgeback, 3, 1)
     out, hier, recs = _step(ctrl, state, humans, obstacles, tasks)
     assert out.stats.fallback == "none"

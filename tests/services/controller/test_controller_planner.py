@@ -77,3 +77,13 @@ def test_kkt_stages_reach_the_core_config():
     assert controller_config(args, ROBOT.name).kkt_stages() == 4
     args = build_parser().parse_args(["--robot", ROBOT.name])
     assert controller_config(args, ROBOT.name).kkt_stages() == 10  # the whole horizon
+
+
+def test_a_wall_time_step_budget_only_in_real_time():
+    from services.controller.service import build_parser, controller_config
+    from sm2ith.config import REALTIME_STEP_BUDGET_S
+
+    lockstep = build_parser().parse_args(["--robot", ROBOT.name, "--lockstep", "--backend", "sqp"])
+    assert controller_config(lockstep, ROBOT.name).step_budget is None  # deterministic, whatever the load
+    realtime = build_parser().parse_args(["--robot", ROBOT.name, "--backend", "sqp"])
+    assert controller_config(realtime, ROBOT.name).step_budget == REALTIME_STEP_BUDGET_S
