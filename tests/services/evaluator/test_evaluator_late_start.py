@@ -46,7 +46,14 @@ def test_a_late_evaluator_gets_the_started_event_from_the_sequencers_history(rou
     evaluator = None
     try:
         wait_started(robot, sequencer)  # the mission started before any evaluator existed
-        history = fetch_history(robot.node.session, robot.node.key(MissionEvent, HISTORY_SUFFIX))
+        key = robot.node.key(MissionEvent, HISTORY_SUFFIX)
+        history: list = []
+
+        def answered() -> bool:  # the queryable's declaration may reach the router after the first event
+            history[:] = fetch_history(robot.node.session, key)
+            return bool(history)
+
+        wait_for(answered, what="the sequencer's history to answer")
         assert [e.event for e in history] == ["started"]
         out = tmp_path / "run"
         evaluator = start_evaluator(endpoint, rid, out)
@@ -80,7 +87,9 @@ def test_an_evaluator_restarted_by_the_same_launcher_keeps_the_history(router_pr
         assert (out / STATE_FILE).is_file()
         t = robot.drive(sequencer, [(x, 0.0) for x in np.linspace(0.0, 1.0, 6)] + [(1.0, 0.0)] * 5, t0=1.0)
         evaluator = start_evaluator(endpoint, rid, out, "--restore", "always")
-        time.sleep(1.0)
+        # the restarted evaluator gets the `task_switched` it missed from the history (the sequencer still runs)
+        wait_for(lambda: [e["event"] for e in summary_of(out).get("mission_events", [])] == ["started", "task_switched"],
+                 what="the restarted evaluator to catch up")  # fmt: skip
         robot.drive(sequencer, [(x, 0.0) for x in np.linspace(1.0, 0.0, 6)] + [(0.0, 0.0)] * 5, t0=t)
         assert sequencer.wait(15) == 0
         wait_for(lambda: summary_of(out).get("mission_status") == "done", what="`done`")

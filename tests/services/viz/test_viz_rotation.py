@@ -22,6 +22,8 @@ def test_rotation_cuts_complete_parts_and_loses_nothing(tmp_path):
     for k in range(STEPS):
         recording.set_time("stamp", duration=0.1 * k)
         recording.log("world/points", rr.Points3D(rng.random((40, 3))))
+        if (k + 1) % 50 == 0:  # on disk before the size check (the file sink writes on its own thread)
+            recording.flush(timeout_sec=10)
         rotation.after_log()
     close_recording(recording)
     assert len(rotation.parts) >= 3, rotation.parts
