@@ -47,8 +47,8 @@ class LockstepStandIn:
         self.answered: dict[str, list[int]] = {rid: [] for rid in self.robot_ids}
         self._lock = threading.Lock()
         self._pubs = {
-            rid: (node.publisher(RobotState, key_expr=key_for(RobotState, rid)),
-                  node.publisher(RobotCommand, key_expr=key_for(RobotCommand, rid)))
+            rid: (node.publisher(RobotState, key_expr=key_for(RobotState, rid), reliable=True),
+                  node.publisher(RobotCommand, key_expr=key_for(RobotCommand, rid), reliable=True))
             for rid in self.robot_ids
         }  # fmt: skip
         node.subscribe(WorldClock, self._on_clock, key_expr=f"{ROOT}/*/{WorldClock.topic}", with_key=True,
@@ -60,12 +60,14 @@ class LockstepStandIn:
             return
         with self._lock:
             seen = self.ticks[rid]
-            if seen and seen[-1] == (tick.step, tick.sim_time_ns):
-                return  # a re-published tick: answered already
-            seen.append((tick.step, tick.sim_time_ns))
+            repeat = bool(seen) and seen[-1] == (tick.step, tick.sim_time_ns)
+            if not repeat:
+                seen.append((tick.step, tick.sim_time_ns))
             if not self.answer(rid, tick.step):
                 return
-            self.answered[rid].append(tick.step)
+            if not repeat:
+                self.answered[rid].append(tick.step)
+        # a re-published tick is answered again, as the real services do: the first answer may have been lost
         state_pub, command_pub = self._pubs[rid]
         t = tick.sim_time_ns
         state_pub.put(RobotState(
