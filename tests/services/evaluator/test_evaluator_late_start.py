@@ -5,7 +5,6 @@ gets it (from the sequencer's event history) and reports the mission time; a res
 from __future__ import annotations
 
 import json
-import time
 import uuid
 
 import numpy as np
@@ -15,7 +14,7 @@ from services.evaluator.service import STATE_FILE
 from services.sequencer.history import HISTORY_SUFFIX, fetch_history
 from tests.services.driver.driver_helpers import spawn_service
 from tests.services.sequencer.test_sequencer_zenoh import Robot, mission_file, start_sequencer, wait_started
-from tests.testkit import stop_process
+from tests.testkit import stop_process, wait_for as poll_until
 
 
 def start_evaluator(endpoint: str, rid: str, out, *extra: str):
@@ -24,10 +23,8 @@ def start_evaluator(endpoint: str, rid: str, out, *extra: str):
 
 
 def wait_for(predicate, timeout_s: float = 20.0, what: str = "") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.1)
+    """:func:`tests.testkit.wait_for` (polling every 0.1 s), failing with what it waited for."""
+    assert poll_until(predicate, timeout_s, poll_s=0.1), f"timed out waiting for {what}"
 
 
 def summary_of(out) -> dict:
