@@ -70,6 +70,7 @@ class Hierarchy:
         self.structure = tuple(t.structure() for t in tasks)
         levels: list[int | None] = [None] if config.method == "weighted" else list(range(len(tasks)))
         self.levels: list[LevelFormulation] = [build_level(robot, config, tasks, lv) for lv in levels]
+        self.backend = backend  # held, so a cache key made from id(backend) cannot be reused while cached
         self.solvers: list[Solver] = [build_solver(backend, lv) for lv in self.levels]
         self._g_fns = [ca.Function("g", [lv.nlp.w, lv.nlp.p], [lv.nlp.g]) for lv in self.levels]
 
@@ -150,7 +151,7 @@ def get_hierarchy(robot, config: ControllerConfig, tasks: Sequence[Task], backen
            backend.name if backend_key is None else backend_key)
     with _LOCK:
         hier = _CACHE.get(key)
-        if hier is None:
+        if hier is None or hier.backend is not backend and backend_key is not None:
             hier = Hierarchy(robot, config, tasks, backend)
             _CACHE[key] = hier
         return hier

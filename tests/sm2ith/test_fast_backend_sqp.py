@@ -191,3 +191,19 @@ def test_registered_and_default_stays_ipopt(ridgeback):
     assert backend.name == "sqp" and backend.handles_human_warm_start
     with pytest.raises(StructureError, match="cost residuals"):
         backend.build(build_level(ridgeback, _config(1), _scene(ridgeback, 1, 0)[3], 0).nlp)
+
+
+def test_a_custom_backend_never_gets_another_backends_cached_solvers(ridgeback):
+    # the controller keys custom backends by id(), which Python reuses once an object is freed: a new backend
+    # under a recycled key must get solvers built with its own options (CI once ran max_iter=1 as max_iter=30)
+    from sm2ith.htmpc import get_hierarchy
+
+    cfg = _config(1, "sqp")
+    tasks = _scene(ridgeback, 1, 0)[3]
+    first = SqpBackend.from_config(cfg, SqpOptions(max_iter=30, step_budget=None))
+    second = SqpBackend.from_config(cfg, SqpOptions(max_iter=1, step_budget=None))
+    key = ("custom", "recycled-id")
+    assert get_hierarchy(ridgeback, cfg, tasks, first, key).backend is first
+    hier = get_hierarchy(ridgeback, cfg, tasks, second, key)
+    assert hier.backend is second
+    assert all(s.options.max_iter == 1 for s in hier.solvers)
