@@ -116,6 +116,30 @@ class ValidationConfig:
 
 
 @dataclass(frozen=True)
+class DetourConfig:
+    """When and how widely the base goes around still blockers."""
+
+    enabled: bool = True
+    still_speed: float = 0.2
+    """A person slower than this (m/s) counts as standing still (a blocker)."""
+    lookahead: float = 2.5
+    """Only blockers at most this far ahead along the way count, m (farther ones may yet move)."""
+    extra_clearance: float = 0.3
+    """Clearance beyond the DT-CBF's distance (human radius + margin + the base's footprint), m."""
+    waypoint_factor: float = 1.3
+    """The waypoint sits ``waypoint_factor`` x the clearance radius from the blocker (> 1: the way from the
+    waypoint to the goal is clear)."""
+
+    def __post_init__(self) -> None:
+        for name in ("still_speed", "lookahead", "extra_clearance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"DetourConfig.{name} = {value!r}: must be finite and >= 0")
+        if not (math.isfinite(self.waypoint_factor) and self.waypoint_factor >= 1.0):
+            raise ValueError(f"DetourConfig.waypoint_factor = {self.waypoint_factor!r}: must be >= 1")
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """The controller: robot, method, horizon, safety, costs, solver backend."""
 
@@ -150,6 +174,8 @@ class ControllerConfig:
     smaller (the human block is most of its variables); the cost in prediction quality is measured by
     ``python -m bench.solver --kkt-stages`` (human positions against the full block's over the horizon)."""
     validation: ValidationConfig = field(default_factory=ValidationConfig)
+    detour: DetourConfig = field(default_factory=DetourConfig)
+    """Going around people who stand still (and static obstacles) in the base task's way (``sm2ith.detour``)."""
     max_constraint_violation: float = 1.0e-3
     """A solution violating any constraint by more than this is treated as failed."""
     accept_unconverged: bool = True
@@ -202,7 +228,7 @@ class ControllerConfig:
                      if f.name not in _NON_STRUCTURAL)
 
 
-_NON_STRUCTURAL = frozenset({"validation", "max_constraint_violation", "max_plan_reuse",
+_NON_STRUCTURAL = frozenset({"validation", "detour", "max_constraint_violation", "max_plan_reuse",
                              "time_limit", "human_warm_start", "rescue_method", "accept_unconverged"})
 
 

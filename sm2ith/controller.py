@@ -21,6 +21,7 @@ import numpy as np
 
 from sm2ith.backends import SolverBackend, get_backend
 from sm2ith.config import ControllerConfig
+from sm2ith.detour import Detour, blockers_from, plan_detour
 from sm2ith.formulation import HUMAN_PREFIX, OBSTACLES_PARAM, footprint_motion, robot_footprint
 from sm2ith.htmpc import Hierarchy, HierarchyResult, LevelOutcome, WarmStart, get_hierarchy
 from sm2ith.nlp import Block, Nlp
@@ -86,6 +87,7 @@ class Controller:
         self._ee_traj = r.ee_position.map(c.N + 1)
         self._base_traj = r.base_pose.map(c.N + 1)
         self._footprint = _footprint_function(r).map(c.N + 1)
+        self._footprint_radius = robot_footprint(r)[1]
         self._memory: _Memory | None = None
         self._reuse = 0
 
@@ -121,8 +123,10 @@ class Controller:
         obst = validate_obstacles(obstacles, vcfg)
         tasks = validate_tasks(r, tasks, vcfg)
         x0 = state.x
+        tasks, detour = self._detour(state, humans, obst, tasks)
         sel_humans, sel_obst = self._select(x0, humans, obst)
-        stats = StepStats(humans_used=len(sel_humans), humans_dropped=len(humans) - len(sel_humans))
+        stats = StepStats(humans_used=len(sel_humans), humans_dropped=len(humans) - len(sel_humans),
+                          detour="" if detour is None else detour.describe())
 
         result = self._solve(self.hierarchy(tasks), c, state, sel_humans, sel_obst, tasks, stats)
         best = result.best
@@ -182,6 +186,14 @@ class Controller:
             self._memory = _Memory(x, plan.u.T, None, None, None)
         self._reuse = 0
         return plan
+
+    def _detour(self, state: RobotStateInput, humans: list, obst: np.ndarray, tasks: list) -> tuple[list, Detour | None]:
+        """This step's tasks: as given, or with the base sent around a still person or obstacle in its way."""
+        c = self.config
+        blockers = blockers_from(humans, obst, c.safety.human_radius, self._footprint_radius, c.safety.human_margin,
+                                 c.safety.obstacle_margin, c.detour)
+        pose = np.asarray(self.robot.base_pose(state.q), dtype=float).ravel()
+        return plan_detour(tasks, pose, blockers, c.detour)
 
     # ------------------------------------------------------------------ parameters
     def _select(self, x0: np.ndarray, humans: list, obst: np.ndarray) -> tuple[list, np.ndarray]:

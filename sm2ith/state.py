@@ -94,6 +94,8 @@ class StepStats:
     """Smallest h over the executed plan and present humans/obstacles (m)."""
     humans_used: int = 0
     humans_dropped: int = 0
+    detour: str = ""
+    """'' (the base tasks as given), or the detour around a still blocker that this step's base tasks took."""
     message: str = ""
 
 

@@ -45,19 +45,23 @@ class TrajectoryTools:
 
     def state_bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds (nx x N) of x_1..x_N, widened where the measured state is past a limit, or will be
-        past it while braking at full deceleration (so braking is always admissible)."""
+        past it while braking at full deceleration (so braking is always admissible).
+
+        An arm joint's bound is widened stage by stage to where braking puts it at that stage, no further:
+        a bound widened by the whole braking distance at every stage let plans use the room without
+        braking, and the next step widened it again (measured: a Stretch arm extension ratcheted 5 cm
+        past its limit, where the state is rejected)."""
         r, c = self.robot, self.config
         lo = np.tile(np.concatenate([r.q_min, r.v_min]).reshape(-1, 1), (1, c.N))
         hi = np.tile(np.concatenate([r.q_max, r.v_max]).reshape(-1, 1), (1, c.N))
-        nu0 = np.asarray(x0, dtype=float)[r.nq:]
+        x0 = np.asarray(x0, dtype=float)
+        nu0 = x0[r.nq:]
         lo[r.nq:] = np.minimum(lo[r.nq:], nu0[:, None])
         hi[r.nq:] = np.maximum(hi[r.nq:], nu0[:, None])
-        for j, vi in enumerate(self._arm_v_index):
-            qi = 3 + j
-            acc = max(abs(r.u_min[vi]), abs(r.u_max[vi]), 1e-6)
-            reach = nu0[vi] ** 2 / (2 * acc) + abs(nu0[vi]) * c.dt
-            lo[qi] = np.minimum(lo[qi], x0[qi] - (reach if nu0[vi] < 0 else 0.0))
-            hi[qi] = np.maximum(hi[qi], x0[qi] + (reach if nu0[vi] > 0 else 0.0))
+        arm_q = 3 + np.arange(self._arm_v_index.size)
+        braking = self.rollout(x0, self.braking_inputs(x0))[arm_q, 1:]
+        lo[arm_q] = np.minimum(lo[arm_q], braking)
+        hi[arm_q] = np.maximum(hi[arm_q], braking)
         return lo, hi
 
     def cvmm_positions(self, humans: list) -> np.ndarray:
