@@ -125,10 +125,11 @@ class DetourConfig:
     lookahead: float = 2.5
     """Only blockers at most this far ahead along the way count, m (farther ones may yet move)."""
     extra_clearance: float = 0.3
-    """Clearance beyond the DT-CBF's distance (human radius + margin + the base's footprint), m."""
-    waypoint_factor: float = 1.3
-    """The waypoint sits ``waypoint_factor`` x the clearance radius from the blocker (> 1: the way from the
-    waypoint to the goal is clear)."""
+    """Clearance beyond the DT-CBF's distance (human radius + margin + the base's footprint) at which the
+    waypoint passes, m; the way counts as blocked within half of it."""
+    waypoint_factor: float = 1.2
+    """The waypoint sits ``waypoint_factor`` x (that distance + ``extra_clearance``) from the blocker (> 1: the
+    way from the waypoint on to the goal is clear)."""
 
     def __post_init__(self) -> None:
         for name in ("still_speed", "lookahead", "extra_clearance"):

@@ -6,7 +6,7 @@ stands there (measured: the Stretch 3 stood 0.9 m from a person for 110 s in the
 scene). A differential-drive base is worse off still, since it must first turn.
 
 :func:`detour_waypoint` is the local geometric answer. When the straight way from the base to the goal
-passes within the clearance disc of a *still* blocker ahead, the base is sent to a waypoint beside that
+passes within the DT-CBF's distance (plus half of ``extra_clearance``) of a *still* blocker ahead, the base is sent to a waypoint beside that
 blocker first, on the side of the way it is already off to (which the detour reinforces, so it does not
 flip). Once the way clears, the goal is the target again. People who move are left to the MPC and its
 predictions; a goal inside a blocker's disc gets no detour (there is nothing to go around: the robot waits).
@@ -30,7 +30,8 @@ from sm2ith.tasks import BasePathTask, BasePositionTask, Task
 
 @dataclass(frozen=True)
 class Blocker:
-    """A disc the base must keep out of: ``center`` (x, y), ``radius`` (the clearance radius, m)."""
+    """A disc the base's centre must keep out of: ``center`` (x, y), ``radius`` (m: the DT-CBF's distance, i.e.
+    the blocker's own radius, the safety margin and the base's footprint)."""
 
     center: tuple[float, float]
     radius: float
@@ -49,14 +50,14 @@ class Detour:
         return f"detour around the still {self.blocker.kind} at {c} via {w}"
 
 
-def _inside_any(point: np.ndarray, blockers: Sequence[Blocker]) -> bool:
-    return any(np.hypot(*(point - np.asarray(b.center))) < b.radius for b in blockers)
+def _inside_any(point: np.ndarray, blockers: Sequence[Blocker], extra: float) -> bool:
+    return any(np.hypot(*(point - np.asarray(b.center))) < b.radius + extra for b in blockers)
 
 
-def _first_in_the_way(base: np.ndarray, goal: np.ndarray, blockers: Sequence[Blocker],
-                      lookahead: float) -> tuple[Blocker, float] | None:
-    """The nearest blocker (along the way) whose disc the segment base -> goal crosses, with its lateral
-    offset (> 0: left of the way)."""
+def _first_in_the_way(base: np.ndarray, goal: np.ndarray, blockers: Sequence[Blocker], lookahead: float,
+                      extra: float) -> tuple[Blocker, float] | None:
+    """The nearest blocker (along the way) whose disc, grown by ``extra``, the segment base -> goal crosses,
+    with its lateral offset (> 0: left of the way)."""
     way = goal - base
     length = float(np.hypot(*way))
     if length < 1e-6:
@@ -66,8 +67,8 @@ def _first_in_the_way(base: np.ndarray, goal: np.ndarray, blockers: Sequence[Blo
     best: tuple[float, Blocker, float] | None = None
     for b in blockers:
         rel = np.asarray(b.center) - base
-        along, offset = float(rel @ u), float(rel @ left)
-        if along <= 0.0 or along > min(length, lookahead) + b.radius or abs(offset) >= b.radius:
+        along, offset, radius = float(rel @ u), float(rel @ left), b.radius + extra
+        if along <= 0.0 or along > min(length, lookahead) + radius or abs(offset) >= radius:
             continue  # behind, beyond the goal or the lookahead, or beside the way
         if np.hypot(*(goal - np.asarray(b.center))) < b.radius:
             continue  # the goal itself is inside: nothing to go around
@@ -81,7 +82,7 @@ def detour_waypoint(base: np.ndarray, heading: float, goal: np.ndarray, blockers
     """The waypoint beside the first blocker on the way base -> goal, or None (the way is clear, or no side
     of the blocker is free of the other blockers)."""
     base, goal = np.asarray(base, float)[:2], np.asarray(goal, float)[:2]
-    hit = _first_in_the_way(base, goal, blockers, config.lookahead)
+    hit = _first_in_the_way(base, goal, blockers, config.lookahead, 0.5 * config.extra_clearance)
     if hit is None:
         return None
     blocker, offset = hit
@@ -94,8 +95,8 @@ def detour_waypoint(base: np.ndarray, heading: float, goal: np.ndarray, blockers
     center = np.asarray(blocker.center, float)
     others = [b for b in blockers if b is not blocker]
     for s in (side, -side):
-        waypoint = center + s * left * blocker.radius * config.waypoint_factor
-        if not _inside_any(waypoint, others):
+        waypoint = center + s * left * (blocker.radius + config.extra_clearance) * config.waypoint_factor
+        if not _inside_any(waypoint, others, 0.0):
             return Detour(waypoint=waypoint, blocker=blocker)
     return None
 
@@ -103,16 +104,14 @@ def detour_waypoint(base: np.ndarray, heading: float, goal: np.ndarray, blockers
 def blockers_from(humans: Sequence, obstacles: np.ndarray, human_radius: float, footprint_radius: float,
                   human_margin: float, obstacle_margin: float, config: DetourConfig) -> list[Blocker]:
     """Still humans (``HumanState``-like: position, velocity) and static obstacles (rows x, y, r) as discs
-    inflated by the base's footprint, the safety margins and ``config.extra_clearance``."""
+    inflated by the base's footprint and the safety margins."""
     out = []
     for h in humans:
         if float(np.hypot(*np.asarray(h.velocity, float)[:2])) < config.still_speed:
             p = np.asarray(h.position, float)
-            out.append(Blocker((float(p[0]), float(p[1])),
-                               human_radius + human_margin + footprint_radius + config.extra_clearance, "human"))
+            out.append(Blocker((float(p[0]), float(p[1])), human_radius + human_margin + footprint_radius, "human"))
     for x, y, r in np.asarray(obstacles, float).reshape(-1, 3):
-        out.append(Blocker((float(x), float(y)), r + obstacle_margin + footprint_radius + config.extra_clearance,
-                           "obstacle"))
+        out.append(Blocker((float(x), float(y)), r + obstacle_margin + footprint_radius, "obstacle"))
     return out
 
 

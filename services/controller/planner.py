@@ -84,6 +84,7 @@ class Planner:
         self._tasks_key: tuple | None = None
         self._tasks: list[Task] | None = None
         self._held = True
+        self._detour = ""
 
     @property
     def source_prefix(self) -> str:
@@ -171,6 +172,9 @@ class Planner:
             return self.hold(inputs.state, stamp_ns, f"core step failed: {exc!r}", source)
         self._held = False
         self.counters.solved += 1
+        if out.stats.detour != self._detour:
+            self._detour = out.stats.detour
+            log.info("%s", self._detour or "detour over: the base tasks' way is clear")
         fallback = out.stats.fallback
         self.counters.fallbacks[fallback] = self.counters.fallbacks.get(fallback, 0) + 1
         try:

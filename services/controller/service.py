@@ -258,7 +258,8 @@ def controller_config(args: argparse.Namespace, robot_name: str) -> ControllerCo
     return ControllerConfig(robot=robot_name, method=args.method, N=args.N, dt=args.dt, max_humans=args.max_humans,
                             max_obstacles=args.max_obstacles, backend=args.backend, time_limit=time_limit,
                             human_model=human_model, safety=safety, human_kkt_stages=args.kkt_stages,
-                            step_budget=None if args.lockstep else REALTIME_STEP_BUDGET_S)  # fmt: skip
+                            step_budget=None if args.lockstep else REALTIME_STEP_BUDGET_S,
+                            detour=replace(defaults.detour, enabled=args.detour))  # fmt: skip
 
 
 def resolve_robot_name(args: argparse.Namespace) -> str:
@@ -334,6 +335,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--time-limit-s", type=positive_float, default=None,
                    help=f"solver wall-time budget per level, s (default: {REALTIME_TIME_LIMIT_S} in real time; "
                         f"{LOCKSTEP_TIME_LIMIT_S:g} in lockstep, where iterations bound each solve)")  # fmt: skip
+    c.add_argument("--no-detour", dest="detour", action="store_false",
+                   help="never send the base around a person standing (or an obstacle) in its way; by default it "
+                        "goes round one within 2.5 m ahead, which the 1 s horizon alone does not (sm2ith.detour)")
     c.add_argument("--no-prebuild", dest="prebuild", action="store_false",
                    help="do not build the standard mission solvers before the first step")  # fmt: skip
     w = parser.add_argument_group("waiting for inputs")

@@ -19,7 +19,8 @@ BASE, GOAL = np.array([0.0, 0.0]), np.array([5.0, 0.0])
 
 
 def test_a_clear_way_needs_no_detour():
-    assert detour_waypoint(BASE, 0.0, GOAL, [Blocker((2.0, 1.5), 1.0)], CFG) is None  # beside the way
+    assert detour_waypoint(BASE, 0.0, GOAL, [Blocker((2.0, 1.2), 1.0)], CFG) is None  # beside the way
+    assert detour_waypoint(BASE, 0.0, GOAL, [Blocker((2.0, 1.1), 1.0)], CFG) is not None  # within half the extra
     assert detour_waypoint(BASE, 0.0, GOAL, [Blocker((-1.0, 0.0), 1.0)], CFG) is None  # behind
     assert detour_waypoint(BASE, 0.0, GOAL, [Blocker((4.5, 0.0), 1.0)], CFG) is None  # goal inside its disc
     assert detour_waypoint(BASE, 0.0, np.array([9.0, 0.0]), [Blocker((4.0, 0.0), 1.0)], CFG) is None  # too far
@@ -28,16 +29,16 @@ def test_a_clear_way_needs_no_detour():
 @pytest.mark.parametrize("offset, side", [(0.3, -1.0), (-0.3, 1.0)])
 def test_the_waypoint_passes_on_the_side_the_blocker_is_not_on(offset, side):
     detour = detour_waypoint(BASE, 0.0, GOAL, [Blocker((2.0, offset), 1.0)], CFG)
-    np.testing.assert_allclose(detour.waypoint, [2.0, offset + side * CFG.waypoint_factor])
+    np.testing.assert_allclose(detour.waypoint, [2.0, offset + side * (1.0 + CFG.extra_clearance) * CFG.waypoint_factor])
 
 
 def test_a_blocker_dead_ahead_is_passed_on_the_heading_side_unless_that_side_is_taken():
     ahead = Blocker((2.0, 0.0), 1.0)
     assert detour_waypoint(BASE, 0.5, GOAL, [ahead], CFG).waypoint[1] > 0  # turned left: pass left
     assert detour_waypoint(BASE, -0.5, GOAL, [ahead], CFG).waypoint[1] < 0
-    left_taken = Blocker((2.0, 1.3), 0.5)
+    left_taken = Blocker((2.0, 1.5), 0.5)
     assert detour_waypoint(BASE, 0.5, GOAL, [ahead, left_taken], CFG).waypoint[1] < 0
-    right_taken = Blocker((2.0, -1.3), 0.5)
+    right_taken = Blocker((2.0, -1.5), 0.5)
     assert detour_waypoint(BASE, 0.5, GOAL, [ahead, left_taken, right_taken], CFG) is None  # wait
 
 
@@ -46,8 +47,8 @@ def test_only_still_people_and_obstacles_block():
     standing = HumanState(position=np.array([3.0, 0.0]), velocity=np.array([0.05, 0.0]))
     blockers = blockers_from([walking, standing], np.array([[1.0, 3.0, 0.4]]), 0.3, 0.35, 0.5, 0.1, CFG)
     assert [(b.kind, b.center) for b in blockers] == [("human", (3.0, 0.0)), ("obstacle", (1.0, 3.0))]
-    assert blockers[0].radius == pytest.approx(0.3 + 0.5 + 0.35 + CFG.extra_clearance)
-    assert blockers[1].radius == pytest.approx(0.4 + 0.1 + 0.35 + CFG.extra_clearance)
+    assert blockers[0].radius == pytest.approx(0.3 + 0.5 + 0.35)
+    assert blockers[1].radius == pytest.approx(0.4 + 0.1 + 0.35)
 
 
 def test_detoured_tasks_keep_their_structure_and_the_arm_task():
