@@ -264,7 +264,7 @@ def automatic_notes(study: str, records: list[dict[str, Any]]) -> list[str]:
         notes.append("- The person (`deploy/scenes/fig8_adversarial.yaml`, an RVO2 *adversarial* walker) walks at the "
                      "robot at 0.6 m/s - twice the Stretch 3's top speed - and stops 0.45 m from its footprint, arm "
                      "included (`crowd.adversary_standoff`), following when it backs off; 6 s after first getting "
-                     "there (`block_s`) they give up and walk off to the far wall. The robot's plan keeps 0.5 m "
+                     "there (`block_s`) they give up and walk off to the far wall. The robot's plan keeps 0.54 m "
                      "(`HUMAN_MARGIN`), so it must back away while the person presses. A person with standoff 0 "
                      "would walk into the robot whatever it did (contact at a 0.6 m/s chase is unavoidable for a "
                      "0.3 m/s robot); that is not a test of the controller.")

@@ -24,9 +24,11 @@ vars:
   RATE: "1"              # real time: simulated seconds per wall second
   N: "10"                # controller horizon
   MAX_HUMANS: "2"        # people the controller plans with (nearest first)
-  HUMAN_MARGIN: "0.5"    # m the plan keeps beyond a person's cylinder: the driver's separation monitor stops
+  HUMAN_MARGIN: "0.54"   # m the plan keeps beyond a person's cylinder: the driver's separation monitor stops
                          # any approach closer than its standstill distance, 1.6 (0.1 + age) + 0.21 m = 0.37 m
-                         # with fresh data, 0.50 m at 0.08 s old (the controller's own default: 0.54, one tick)
+                         # with fresh data, 0.53 m for data one tick (0.1 s) old, as in lockstep; the
+                         # controller's own default. At 0.5 the plan ran along the CBF boundary inside that
+                         # distance and the monitor stopped every tangential step (a Stretch crept 0.4 m in 75 s)
   GRACE_S: "30"          # lockstep: wall seconds the world waits for an answer before advancing degraded
   STEPS: "0"             # stop the world after this many control periods (0: no limit)
   RUN_DIR: runs/latest   # the session folder (set by `make run`)

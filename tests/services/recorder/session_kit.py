@@ -92,7 +92,10 @@ class HeartbeatWatch:
 
 
 class Publisher:
-    """Publishes (key, message) pairs from one node, one declared publisher per key."""
+    """Publishes (key, message) pairs from one node, one declared publisher per key.
+
+    Reliable publishers (block, never drop under congestion): the tests count every message at the far
+    end, and a loaded machine did drop one best-effort prediction of twelve."""
 
     def __init__(self, node: Node) -> None:
         self.node = node
@@ -101,7 +104,7 @@ class Publisher:
     def put(self, key: str, msg: Message) -> None:
         pub = self._pubs.get(key)
         if pub is None:
-            pub = self._pubs[key] = self.node.publisher(type(msg), key_expr=key, auto_seq=False)
+            pub = self._pubs[key] = self.node.publisher(type(msg), key_expr=key, auto_seq=False, reliable=True)
         pub.put(msg)
 
     def put_all(self, items: Iterable[tuple[str, Message]], pause_s: float = 0.002) -> dict[str, int]:
