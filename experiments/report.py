@@ -186,7 +186,7 @@ TABLE_METRICS = {
     "sweep": ("nav_time_s", "goal_arrival_s", "path_deviation_m", "time_in_intimate_space_s",
               "time_in_personal_space_s", "mean_human_distance_m"),
 }
-COMMON_METRICS = ("min_human_distance_m", "solver_p50_ms", "solver_p95_ms")
+COMMON_METRICS = ("min_human_distance_m", "solver_p50_ms", "solver_p95_ms", "monitor_share_pct")
 
 
 def groups_of(records: list[dict[str, Any]], fields: Sequence[str]) -> list[tuple[tuple, list[dict[str, Any]]]]:
@@ -236,6 +236,10 @@ DEFINITIONS = f"""- **success**: the mission ended with `done` (the sequencer's 
 - **mean deviation from the optimal base path**: the time-mean distance of the base from the straight leg it is on:
   the `base_line` task's start → goal where there is one (Studies A, C and the sweep), else the segment between where
   the base was at the leg's start and end (the pick-and-place legs of Study B).
+- **monitor share** (`monitor_share_pct`, not in the paper): the share of control steps whose command the driver's
+  speed-and-separation monitor slowed or stopped (`driver_interventions` / `solver_steps`). Its protective distance
+  assumes a person may walk at the robot at 1.6 m/s (ISO 13855) for the robot's whole stopping time, so it grows with
+  the robot's speed (about 2.2 m for the Stretch 3 at full speed, whose 0.3 m/s² base takes 1 s to stop).
 - **time in personal space** (not in the paper): a person's centre within {PERSONAL_SPACE_M} m of the robot's body.
 - **mean robot-human distance**: the time-mean, over the mission, of the distance from the robot's body (nearest
   collision-sphere surface) to the nearest person's centre.

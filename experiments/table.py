@@ -75,11 +75,30 @@ def select(records: Iterable[dict[str, Any]], **where: Any) -> list[dict[str, An
     return out
 
 
+def _ratio_pct(numerator: str, denominator: str):
+    def share(record: dict[str, Any]) -> float | None:
+        num, den = record.get(numerator), record.get(denominator)
+        if isinstance(num, bool) or isinstance(den, bool) or not isinstance(num, (int, float)) \
+                or not isinstance(den, (int, float)) or den <= 0:
+            return None
+        return 100.0 * float(num) / float(den)
+
+    return share
+
+
+#: Metrics computed from a record's other fields (so reports built from older ``metrics.csv`` files have them).
+DERIVED = {
+    # control steps the driver's separation monitor slowed or stopped (of the controller's steps), %
+    "monitor_share_pct": _ratio_pct("driver_interventions", "solver_steps"),
+}
+
+
 def values(records: Iterable[dict[str, Any]], metric: str) -> list[float]:
-    """The finite values of ``metric`` (missing ones dropped)."""
+    """The finite values of ``metric`` (missing ones dropped; :data:`DERIVED` ones computed)."""
     out = []
+    derive = DERIVED.get(metric)
     for r in records:
-        v = r.get(metric)
+        v = derive(r) if derive is not None else r.get(metric)
         if isinstance(v, bool) or v is None:
             continue
         try:

@@ -25,6 +25,12 @@ def test_csv_round_trip_keeps_types_and_missing_values(tmp_path):
     assert [r["run_id"] for r in select(back, n_h=(2, 3), success=False)] == ["r2"]
 
 
+def test_monitor_share_is_derived_from_the_interventions_and_steps():
+    rows = [{"driver_interventions": 30, "solver_steps": 120}, {"driver_interventions": 5, "solver_steps": 0},
+            {"driver_interventions": None, "solver_steps": 10}, {"driver_interventions": 0, "solver_steps": 50}]
+    assert values(rows, "monitor_share_pct") == [25.0, 0.0]
+
+
 @pytest.mark.parametrize("study", ["A", "B", "C", "sweep"])
 def test_finish_study_writes_csv_figures_and_report(tmp_path, study):
     records = split_by_study(synthetic_records([study], "full", seed=1), [study])[study]
