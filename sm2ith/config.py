@@ -189,7 +189,8 @@ class ControllerConfig:
     """Consecutive failed steps that may reuse (shift) the last plan before the robot brakes."""
     human_warm_start: Literal["rollout", "shift"] = "rollout"
     """Human variables' warm start on regular steps: ORCA rollout along the robot's warm start, or the
-    shifted previous solution (the rollout is always used on the first step and after a fallback)."""
+    shifted previous solution (the rollout is always used on the first step and after a fallback, except with
+    a backend that restores the human block itself, ``handles_human_warm_start``: the ``sqp`` backend)."""
 
     def __post_init__(self) -> None:
         _check(self.method in METHODS, "method", self.method, f"must be one of {METHODS}")

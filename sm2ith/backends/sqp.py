@@ -630,7 +630,7 @@ class SqpBackend:
     name: str = "sqp"
     handles_human_warm_start: bool = True
     """The solver's restoration re-solves the human block along the robot's warm start (see the module
-    docstring): the controller then skips its numeric ORCA rollout on warm steps."""
+    docstring): the controller then skips its numeric ORCA rollout, on warm and cold steps alike."""
     clock: StepClock = field(default_factory=StepClock)
     """The step clock shared by the solvers this backend builds (:attr:`SqpOptions.step_budget`)."""
 

@@ -207,3 +207,22 @@ def test_a_custom_backend_never_gets_another_backends_cached_solvers(ridgeback):
     hier = get_hierarchy(ridgeback, cfg, tasks, second, key)
     assert hier.backend is second
     assert all(s.options.max_iter == 1 for s in hier.solvers)
+
+
+def test_cold_steps_leave_the_human_block_to_the_sqp_restoration(ridgeback, monkeypatch):
+    # the numeric ORCA rollout cost ~100 ms on cold steps (first, after a fallback); the SQP's staged restoration
+    # solves the same block itself, so the controller must not run the rollout for it (it still does for IPOPT)
+    from sm2ith.humans import InteractiveHumans
+
+    calls = []
+    original = InteractiveHumans.warm_start
+    monkeypatch.setattr(InteractiveHumans, "warm_start", lambda self, *a, **k: calls.append(1) or original(self, *a, **k))
+    state, humans, obstacles, tasks = _scene(ridgeback, 2, 1)
+    cfg = _config(2, "sqp")
+    fast = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(
+        fallback="none", step_budget=None)))
+    out, _, recs = _step(fast, state, humans, obstacles, tasks)
+    assert not calls and out.stats.fallback == "none"
+    assert all(rec.calls[-1]["res"].converged for rec in recs)
+    _step(Controller(_config(2), robot=ridgeback), state, humans, obstacles, tasks)
+    assert calls  # the reference backend's cold start still rolls the humans out
