@@ -37,3 +37,15 @@ def test_tiny_case_reports_both_backends_with_ratios(ridgeback, tmp_path):
     json.dumps(case)  # serializable as written to solver.json
     for key in ("median_ms", "p95_ms", "max_ms", "failures", "ratio_median", "ratio_p95"):
         assert key in case["backends"]["sqp"]
+
+
+def test_step_trace_prints_each_steps_source_and_levels(capsys):
+    from bench.step_trace import main
+
+    assert main(["--humans", "1", "--duration", "0.5", "--from", "1", "--to", "3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    steps = [ln for ln in lines if ln.strip() and ln.split()[0].isdigit()]
+    assert [int(ln.split()[0]) for ln in steps] == [1, 2, 3]
+    assert all(ln.split()[1] in ("none", "partial", "shifted", "rescue", "braking") for ln in steps)
+    assert all("base_path:" in ln and "viol" in ln for ln in steps)
+    assert lines[-1].startswith("executed plans by source: {")
