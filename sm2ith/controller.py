@@ -140,7 +140,7 @@ class Controller:
         else:
             failed = result.outcomes[0] if result.outcomes else None
             why = f"{failed.result.status} (violation {failed.violation:.3g})" if failed else "no level ran"
-            plan, kind = self._fallback(state, sel_humans, sel_obst, tasks, stats)
+            plan, kind = self._fallback(state, sel_humans, sel_obst, tasks, stats, result)
             stats.fallback = kind
             stats.message = f"first level failed: {why}; {kind} plan executed"
         stats.slack_max, stats.min_cbf = self._plan_safety(plan)
@@ -314,9 +314,15 @@ class Controller:
         return slack_max, min_h
 
     def _fallback(self, state: RobotStateInput, humans: list, obst: np.ndarray, tasks: list,
-                  stats: StepStats) -> tuple[Plan, str]:
+                  stats: StepStats, main: HierarchyResult | None = None) -> tuple[Plan, str]:
         """The shifted previous plan if still admissible, else a re-plan of the top task with fixed
-        (constant-velocity) predictions, else braking."""
+        (constant-velocity) predictions, else braking -- unless braking itself would violate the barrier
+        against constant-velocity humans: then the first level's iterate that only the SQP's slack rule
+        refused (every constraint met, some CBF slack), the one with the least slack ("unconverged").
+
+        Measured before that last rule (8 humans, real-time budget): in a crowd every first-level iterate
+        needs more slack than the rule's 5 mm, so the robot braked for 10-17 steps and the walkers walked
+        into it (-0.65 m)."""
         c, r, tt = self.config, self.robot, self._traj
         x0 = state.x
         hum = tt.cvmm_positions(humans)
@@ -337,13 +343,22 @@ class Controller:
         rescue_cfg = self._rescue_config
         if rescue_cfg is not None:
             hier = get_hierarchy(r, rescue_cfg, tasks, self.backend, self._backend_key)
+        results = [] if main is None else [(main, True)]
+        if rescue_cfg is not None:
+            hier = get_hierarchy(r, rescue_cfg, tasks, self.backend, self._backend_key)
             result = self._solve(hier, rescue_cfg, state, humans, obst, tasks, stats, max_levels=1,
                                  tag="rescue:")
             if result.best is not None:
                 return self._adopt(result.best, result, len(humans), obst.shape[0], keep_duals=False), "rescue"
+            results.append((result, False))
         u = tt.braking_inputs(x0)
         X = tt.rollout(x0, u)
         h = tt.barrier_trajectory(X[: r.nq], hum, radii, obst)
+        refused = [(res.outcomes[0].result.slack_refused, k, res, is_main) for k, (res, is_main) in enumerate(results)
+                   if res.outcomes and getattr(res.outcomes[0].result, "slack_refused", None) is not None]
+        if refused and np.any(active) and float(np.min(h[active])) < 0.0:
+            _, _, res, is_main = min(refused, key=lambda item: (item[0], item[1]))
+            return self._adopt(res.outcomes[0], res, len(humans), obst.shape[0], keep_duals=is_main), "unconverged"
         self._memory = _Memory(X, u, None, None, None)
         self._reuse = c.max_plan_reuse  # keep braking until a solve succeeds
         return self._make_plan(X, u, pred, zeros_v, h, len(humans), obst.shape[0]), "braking"

@@ -85,7 +85,9 @@ class StepStats:
     total_ms: float = 0.0
     fallback: str = "none"
     """'none' (all levels solved), 'partial' (a lower level failed; the last good level's plan is used),
-    'shifted' (previous plan shifted by one step), 'braking' (decelerate to rest)."""
+    'shifted' (previous plan shifted by one step), 'rescue' (the top task re-planned with fixed predictions),
+    'unconverged' (an iterate the SQP's slack rule refused, executed because braking would violate the
+    barrier), 'braking' (decelerate to rest)."""
     source_level: int = -1
     """Index of the level whose solution is executed (-1: a fallback trajectory)."""
     slack_max: float = 0.0

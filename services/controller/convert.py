@@ -34,7 +34,7 @@ AVOIDED_STATUSES = ("confirmed", "lost")
 #: Heading weight of a base line task for a differential-drive base (keeps it along the line).
 DIFF_DRIVE_HEADING_WEIGHT = 0.3
 #: The core's fallback kinds -> the wire's SolveStatus.
-SOLVE_STATUS = {"none": "ok", "partial": "ok", "rescue": "ok", "shifted": "fallback_shifted",
+SOLVE_STATUS = {"none": "ok", "partial": "ok", "rescue": "ok", "unconverged": "ok", "shifted": "fallback_shifted",
                 "braking": "fallback_brake"}  # fmt: skip
 MAX_NAME = 256
 

@@ -111,7 +111,9 @@ class SqpOptions:
     solve's initial guess (the previous plan's): lifted slacks make any plan satisfy its softened DT-CBF rows,
     and an unconverged iterate still leaning on them (measured: slacks of 1-4 cm where the converged plan has
     none, i.e. less clearance) is not executed -- the first level then iterates on to the end of the step
-    budget, and failing that, the solve counts as infeasible (the controller's fallbacks)."""
+    budget, and failing that, the solve counts as infeasible (the controller's fallbacks). Such an iterate is
+    reported (``SqpResult.slack_refused``): when braking would violate the barrier too, as in a crowd, the
+    controller executes it rather than brake."""
     qp_iter_limit: int = 2000
     qp_solver: Literal["auto", "dense", "sparse"] = "auto"
     """``dense``: the condensed QP in the independent variables (dense sensitivity ``Z``, DAQP); ``sparse``:
@@ -162,6 +164,10 @@ class SqpResult(SolveResult):
     budget_stop: bool = False
     """Not converged, but the returned iterate is feasible (equalities restored, every inequality and bound
     within ``violation_tol``): stopped on the iteration limit or the step's wall-time budget."""
+    slack_refused: float | None = None
+    """Not converged and refused only by the slack rule (``budget_slack_tol``): the iterate satisfies every
+    equality and inequality, but leans on this much CBF slack (m). The controller may still execute it when
+    braking would be worse (see ``Controller._fallback``). None: not such an iterate."""
     timings: dict = field(default_factory=dict)
 
 
@@ -382,6 +388,9 @@ class SqpSolver:
                 self._failed_late()
                 why = f"{why}, infeasible"
         budget_stop = not converged and feasible
+        slack_refused = None
+        if not converged and not feasible and why != "singular equalities" and self._feasible(point, lbw, ubw):
+            slack_refused = float(np.max(point.w[red.slack_idx], initial=0.0))
         if converged:
             self.counters["converged"] += 1
         elif budget_stop:
@@ -394,7 +403,7 @@ class SqpSolver:
                          lam_g=np.zeros(n_g) if lam_g is None else lam_g, cost=f, status=status,
                          success=converged, iterations=it, solve_ms=(time.perf_counter() - t0) * 1e3,
                          sqp_iterations=it, converged=converged, fallback="", budget_stop=budget_stop,
-                         timings=_ms(timings))
+                         slack_refused=slack_refused, timings=_ms(timings))
 
     def _failed_late(self) -> None:
         self.counters["late_failures"] += 1

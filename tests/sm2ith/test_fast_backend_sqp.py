@@ -226,3 +226,42 @@ def test_cold_steps_leave_the_human_block_to_the_sqp_restoration(ridgeback, monk
     assert all(rec.calls[-1]["res"].converged for rec in recs)
     _step(Controller(_config(2), robot=ridgeback), state, humans, obstacles, tasks)
     assert calls  # the reference backend's cold start still rolls the humans out
+
+
+def _refused_main_result(ctrl, state, humans, obstacles, tasks):
+    """The main hierarchy's real solve, its first level then marked as refused by the slack rule."""
+    import dataclasses
+
+    from sm2ith.state import StepStats
+    from sm2ith.validation import validate_humans, validate_obstacles, validate_robot_state
+
+    vcfg = ctrl.config.validation
+    st = validate_robot_state(ctrl.robot, state, vcfg)
+    hs, obst = validate_humans(humans, vcfg), validate_obstacles(obstacles, vcfg)
+    result = ctrl._solve(ctrl.hierarchy(tasks), ctrl.config, st, hs, obst, tasks, StepStats())
+    first = result.outcomes[0]
+    result.outcomes[0] = dataclasses.replace(first, result=dataclasses.replace(first.result, slack_refused=0.02),
+                                             usable=False)
+    return st, hs, obst, result, first.result.w
+
+
+@pytest.mark.parametrize("walker_ahead, expected", [(True, "unconverged"), (False, "braking")])
+def test_a_refused_iterate_is_executed_only_when_braking_would_violate_the_barrier(ridgeback, walker_ahead,
+                                                                                   expected):
+    # a crowd needs CBF slack; refusing every such iterate made the robot brake while walkers walked into it
+    # (-0.65 m); braking stays the choice whenever braking itself keeps the barrier
+    from sm2ith.state import StepStats
+
+    cfg = _config(1, "sqp").replace(rescue_method=None)
+    ctrl = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(
+        fallback="none", step_budget=None)))
+    state, _, _, tasks = _scene(ridgeback, 1, 0)
+    # cruising at 0.5 m/s; a person 1.4 m ahead walking at the robot (braking runs into them), or far away
+    pos = np.array([2.4, 0.0]) if walker_ahead else np.array([2.4, 5.0])
+    humans = [HumanState(position=pos, velocity=np.array([-1.0, 0.0]) if walker_ahead else np.zeros(2))]
+    st, hs, obst, main, w = _refused_main_result(ctrl, state, humans, [], tasks)
+    ctrl.reset()  # no previous plan to shift
+    plan, kind = ctrl._fallback(st, hs, obst, tasks, StepStats(), main)
+    assert kind == expected
+    if expected == "unconverged":
+        np.testing.assert_allclose(plan.q, ctrl._plan_from_solution(main.outcomes[0], 1, 0).q)
