@@ -341,8 +341,6 @@ class Controller:
                 self._memory, self._reuse = _Memory(X, u, None, None, None), reuse
                 return self._make_plan(X, u, pred, zeros_v, h, len(humans), obst.shape[0]), "shifted"
         rescue_cfg = self._rescue_config
-        if rescue_cfg is not None:
-            hier = get_hierarchy(r, rescue_cfg, tasks, self.backend, self._backend_key)
         results = [] if main is None else [(main, True)]
         if rescue_cfg is not None:
             hier = get_hierarchy(r, rescue_cfg, tasks, self.backend, self._backend_key)
