@@ -243,9 +243,9 @@ class Controller:
         N = c.N
         if mem is not None:
             u = np.concatenate([mem.u[:, 1:], self._traj.braking_inputs(mem.x[:, -1])[:, :1]], axis=1)
+            xs = self._traj.rollout(x0, u)
         else:
-            u = self._traj.braking_inputs(x0)
-        xs = self._traj.rollout(x0, u)
+            xs, u = self._traj.braking(x0)
         reuse = reuse_solution and mem is not None and mem.w is not None and mem.w.size == nlp.w0.size
         if reuse:
             K = c.kkt_stages()
@@ -349,13 +349,13 @@ class Controller:
             if result.best is not None:
                 return self._adopt(result.best, result, len(humans), obst.shape[0], keep_duals=False), "rescue"
             results.append((result, False))
-        u = tt.braking_inputs(x0)
-        X = tt.rollout(x0, u)
+        X, u = tt.braking(x0)
         h = tt.barrier_trajectory(X[: r.nq], hum, radii, obst)
-        refused = [(res.outcomes[0].result.slack_refused, k, res, is_main) for k, (res, is_main) in enumerate(results)
+        refused = [(res, is_main) for res, is_main in results
                    if res.outcomes and getattr(res.outcomes[0].result, "slack_refused", None) is not None]
         if refused and np.any(active) and float(np.min(h[active])) < 0.0:
-            _, _, res, is_main = min(refused, key=lambda item: (item[0], item[1]))
+            # the least slack; a tie goes to the main problem (listed first)
+            res, is_main = min(refused, key=lambda item: item[0].outcomes[0].result.slack_refused)
             return self._adopt(res.outcomes[0], res, len(humans), obst.shape[0], keep_duals=is_main), "unconverged"
         self._memory = _Memory(X, u, None, None, None)
         self._reuse = c.max_plan_reuse  # keep braking until a solve succeeds

@@ -55,9 +55,9 @@ def _inside_any(point: np.ndarray, blockers: Sequence[Blocker], extra: float) ->
 
 
 def _first_in_the_way(base: np.ndarray, goal: np.ndarray, blockers: Sequence[Blocker], lookahead: float,
-                      extra: float) -> tuple[Blocker, float] | None:
+                      extra: float) -> tuple[Blocker, float, np.ndarray] | None:
     """The nearest blocker (along the way) whose disc, grown by ``extra``, the segment base -> goal crosses,
-    with its lateral offset (> 0: left of the way)."""
+    with its lateral offset (> 0: left of the way) and the way's unit left normal."""
     way = goal - base
     length = float(np.hypot(*way))
     if length < 1e-6:
@@ -74,7 +74,7 @@ def _first_in_the_way(base: np.ndarray, goal: np.ndarray, blockers: Sequence[Blo
             continue  # the goal itself is inside: nothing to go around
         if best is None or along < best[0]:
             best = (along, b, offset)
-    return None if best is None else (best[1], best[2])
+    return None if best is None else (best[1], best[2], left)
 
 
 def detour_waypoint(base: np.ndarray, heading: float, goal: np.ndarray, blockers: Sequence[Blocker],
@@ -85,9 +85,7 @@ def detour_waypoint(base: np.ndarray, heading: float, goal: np.ndarray, blockers
     hit = _first_in_the_way(base, goal, blockers, config.lookahead, 0.5 * config.extra_clearance)
     if hit is None:
         return None
-    blocker, offset = hit
-    way = (goal - base) / np.hypot(*(goal - base))
-    left = np.array([-way[1], way[0]])
+    blocker, offset, left = hit
     if abs(offset) > 1e-3:
         side = -np.sign(offset)  # pass on the side the blocker is not on (the shorter way round)
     else:

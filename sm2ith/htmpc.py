@@ -151,7 +151,7 @@ def get_hierarchy(robot, config: ControllerConfig, tasks: Sequence[Task], backen
            backend.name if backend_key is None else backend_key)
     with _LOCK:
         hier = _CACHE.get(key)
-        if hier is None or hier.backend is not backend and backend_key is not None:
+        if hier is None or (backend_key is not None and hier.backend is not backend):
             hier = Hierarchy(robot, config, tasks, backend)
             _CACHE[key] = hier
         return hier

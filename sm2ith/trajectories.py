@@ -33,15 +33,20 @@ class TrajectoryTools:
             xs.append(np.asarray(self._step(xs[-1], u[:, k])).ravel())
         return np.stack(xs, axis=1)
 
+    def braking(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The braking trajectory from ``x``: states nx x (N+1) and the inputs (nu x N) that bring every
+        pseudo-velocity to rest as fast as the input limits allow (one roll-out computes both)."""
+        r, c = self.robot, self.config
+        xs, us = [np.asarray(x, dtype=float)], []
+        for _ in range(c.N):
+            u = np.clip(-xs[-1][r.nq:] / c.dt, r.u_min, r.u_max)
+            us.append(u)
+            xs.append(np.asarray(self._step(xs[-1], u)).ravel())
+        return np.stack(xs, axis=1), np.stack(us, axis=1)
+
     def braking_inputs(self, x: np.ndarray) -> np.ndarray:
         """Inputs (nu x N) that bring every pseudo-velocity to rest as fast as the input limits allow."""
-        r, c = self.robot, self.config
-        us, cur = [], np.asarray(x, dtype=float)
-        for _ in range(c.N):
-            u = np.clip(-cur[r.nq:] / c.dt, r.u_min, r.u_max)
-            us.append(u)
-            cur = np.asarray(self._step(cur, u)).ravel()
-        return np.stack(us, axis=1)
+        return self.braking(x)[1]
 
     def state_bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds (nx x N) of x_1..x_N, widened where the measured state is past a limit, or will be
@@ -59,7 +64,7 @@ class TrajectoryTools:
         lo[r.nq:] = np.minimum(lo[r.nq:], nu0[:, None])
         hi[r.nq:] = np.maximum(hi[r.nq:], nu0[:, None])
         arm_q = 3 + np.arange(self._arm_v_index.size)
-        braking = self.rollout(x0, self.braking_inputs(x0))[arm_q, 1:]
+        braking = self.braking(x0)[0][arm_q, 1:]
         lo[arm_q] = np.minimum(lo[arm_q], braking)
         hi[arm_q] = np.maximum(hi[arm_q], braking)
         return lo, hi

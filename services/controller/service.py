@@ -23,7 +23,7 @@ from services.runtime.cli import non_negative_float, non_negative_int, positive_
 from services.runtime.clock import NS_PER_S
 from services.runtime.pubsub import RateLimitedLog
 from sm2ith.backends import available_backends
-from sm2ith.config import METHODS, REALTIME_STEP_BUDGET_S, ControllerConfig
+from sm2ith.config import METHODS, REALTIME_STEP_BUDGET_S, ControllerConfig, DetourConfig
 from sm2ith.humans import HumanModelParams
 
 SERVICE = "controller"
@@ -337,7 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{LOCKSTEP_TIME_LIMIT_S:g} in lockstep, where iterations bound each solve)")  # fmt: skip
     c.add_argument("--no-detour", dest="detour", action="store_false",
                    help="never send the base around a person standing (or an obstacle) in its way; by default it "
-                        "goes round one within 2.5 m ahead, which the 1 s horizon alone does not (sm2ith.detour)")
+                        f"goes round one within {DetourConfig().lookahead:g} m ahead, which the 1 s horizon alone "
+                        "does not (sm2ith.detour)")
     c.add_argument("--no-prebuild", dest="prebuild", action="store_false",
                    help="do not build the standard mission solvers before the first step")  # fmt: skip
     w = parser.add_argument_group("waiting for inputs")
