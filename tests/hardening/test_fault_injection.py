@@ -24,6 +24,7 @@ the test's own subscription so that an evaluator restart loses nothing) shows no
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 from collections.abc import Iterator
@@ -56,6 +57,8 @@ WATCHDOG_S, STOP_WITHIN_S = 0.3, 0.5
 #: within 0.5 s of the last command), the router's (everything is cut, the sim driver's clock too).
 COMMAND_PATH = ("controller", "router")
 FAULTS = ("kill", "stop", "restart")
+#: The driver's log line for a watchdog stop (services/driver/service.py logs every safety transition).
+DRIVER_STOP_LOG = re.compile(r"safety \w+ -> (?P<state>stopping|stopped): no fresh command for (?P<age>[0-9.]+) s")
 OBSERVED = [RobotCommand, RobotState, SafetyStatus, WorldGroundTruth, StaticObstacles, MissionEvent, HumanTracks,
             HumanPredictions, TaskHierarchy]  # fmt: skip
 
@@ -82,7 +85,9 @@ class Fault:
     stop_wall_s: float | None = None  # the same by arrival times at the observer
     stop_state: str = ""
     stop_age_s: float | None = None  # the driver's own view: its last command's age in that status
+    stop_seen_by: str = ""  # "observer" (its SafetyStatus) or "driver log" (the observer reconnected too late)
     commands_during: int = 0  # commands that arrived in the fault's first WINDOW_S (or while it lasted)
+    driver_log_from: int = 0  # the driver's output lines before the fault
     fault_s: float = 0.0  # how long the fault lasted (wall)
 
     @property
@@ -90,8 +95,12 @@ class Fault:
         return max(self.fault_s, WINDOW_S)
 
     def line(self) -> str:
-        stop = (f", {self.stop_state} {self.stop_s:.3f} s after the last command ({self.stop_wall_s:.3f} s wall; "
-                f"the driver's last command {self.stop_age_s:.3f} s old)") if self.stop_s is not None else ""
+        stop = ""
+        if self.stop_s is not None:
+            stop = (f", {self.stop_state} {self.stop_s:.3f} s after the last command ({self.stop_wall_s:.3f} s wall; "
+                    f"the driver's last command {self.stop_age_s:.3f} s old)")  # fmt: skip
+        elif self.stop_seen_by:
+            stop = f", {self.stop_state} with its last command {self.stop_age_s:.3f} s old ({self.stop_seen_by})"
         back = f"back in {self.recovered_s:.1f} s" if self.recovered_s is not None else "NOT BACK"
         return (f"{self.service:<10} {self.kind:<7} pid {self.pid_before} -> {self.pid_after}: {back}, "
                 f"{self.commands_during} commands in its first {self.window_s:.1f} s{stop}")  # fmt: skip
@@ -147,7 +156,7 @@ class FaultRun:
         if name in COMMAND_PATH:  # so that the stop is a real stop, from speed
             assert self.observer.wait_for(self.driving, 60), f"the robot never drove before {name} {kind}"
         before = dict(stack.pids)
-        fault = Fault(name, kind, time.monotonic(), before[name])
+        fault = Fault(name, kind, time.monotonic(), before[name], driver_log_from=len(stack.logs("driver")))
         if kind == "kill":
             restarts = stack.restarts(name)
             stack.kill(name, signal.SIGKILL)
@@ -188,17 +197,27 @@ class FaultRun:
 
     def measure_stop(self, fault: Fault) -> None:
         """The watchdog's first status after the last command the faulted process sent (it arrived at
-        most 50 ms after the process was dead or frozen: in flight), against that command."""
+        most 50 ms after the process was dead or frozen: in flight), against that command.
+
+        A router fault cuts the observer off too, and every session reconnects on its own retry schedule
+        (up to 1 s apart): the driver may report the stop, and the controller's commands resume, before
+        the observer is back. Then the driver's own log (it logs every safety transition with its reason)
+        is the witness."""
         sent = [(t, c) for t, c in self.observer.timed(RobotCommand) if t <= fault.cut + 0.05]
         last_t, last = max(sent, key=lambda tc: tc[1].stamp_ns)
         statuses = [(t, s) for t, s in self.observer.timed(SafetyStatus)
                     if s.stamp_ns > last.stamp_ns and s.reason.startswith("no fresh command")]  # fmt: skip
-        assert statuses, f"{fault.service} {fault.kind}: the driver never reported the missing commands"
-        stop_t, stop = min(statuses, key=lambda ts: ts[1].stamp_ns)
-        fault.stop_s = (stop.stamp_ns - last.stamp_ns) / NS
-        fault.stop_wall_s = stop_t - last_t
-        fault.stop_state = stop.state
-        fault.stop_age_s = stop.last_command_age_s
+        if statuses:
+            stop_t, stop = min(statuses, key=lambda ts: ts[1].stamp_ns)
+            fault.stop_s = (stop.stamp_ns - last.stamp_ns) / NS
+            fault.stop_wall_s = stop_t - last_t
+            fault.stop_state, fault.stop_age_s, fault.stop_seen_by = stop.state, stop.last_command_age_s, "observer"
+            return
+        logged = DRIVER_STOP_LOG.search("\n".join(self.stack.logs("driver")[fault.driver_log_from:]))
+        assert fault.service == "router" and logged, (
+            f"{fault.service} {fault.kind}: the driver never reported the missing commands\n"
+            + dump_logs(self.stack, ("driver",), tail=25))  # fmt: skip
+        fault.stop_state, fault.stop_age_s, fault.stop_seen_by = logged["state"], float(logged["age"]), "driver log"
 
     # ------------------------------------------------------------------ checks
     def ground_truth_log(self) -> SafetyLog:
