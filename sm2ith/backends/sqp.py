@@ -106,6 +106,12 @@ class SqpOptions:
     """Start every solve from a feasible point: after the restoration, raise each CBF slack to the least
     value that satisfies its DT-CBF rows (they are linear in it with coefficient 1, checked when built), so
     the line search's feasibility band keeps every iterate feasible."""
+    lift_trial_slacks: bool = True
+    """Second-order correction of a line-search trial, for free: a trial whose DT-CBF rows the step's
+    linearization error left violated (outside the feasibility band) gets its CBF slacks lifted onto those
+    rows (no equality holds a slack, so nothing is restored) and is judged again. Measured (3 humans, closed
+    loop): without it the first level crawled at step lengths of 1/16 while people crossed (p95 50 -> 38 ms;
+    8 humans: 12.7 % -> 0.7 % of steps over 100 ms)."""
     budget_slack_tol: float = 5e-3
     """A budget stop is returned only if its largest CBF slack (m) is at most this or the largest slack of the
     solve's initial guess (the previous plan's): lifted slacks make any plan satisfy its softened DT-CBF rows,
@@ -260,9 +266,10 @@ class SqpSolver:
         self.level_index, self.n_levels = int(level_index), int(n_levels)
         self.clock = clock if clock is not None else StepClock()
         self.counters = {"solves": 0, "converged": 0, "fallbacks": 0, "fallback_success": 0, "iterations": 0,
-                         "budget_stops": 0, "late_failures": 0}
+                         "budget_stops": 0, "late_failures": 0, "slack_corrections": 0}
         """``budget_stops``: unconverged but feasible iterates returned; ``late_failures``: infeasible when the
-        step budget ran out (failed without IPOPT, the controller's fallbacks take over)."""
+        step budget ran out (failed without IPOPT, the controller's fallbacks take over); ``slack_corrections``:
+        line-search trials accepted after lifting their CBF slacks (:attr:`SqpOptions.lift_trial_slacks`)."""
         self.trace: list | None = None
         """Set to a list to record one dict per SQP iteration (step, violation, line-search step...)."""
         self._iteration_s: float | None = None  # running mean of one iteration's wall time (budget planning)
@@ -543,12 +550,22 @@ class SqpSolver:
         A trial is accepted if it decreases the cost along the QP step (Armijo) without leaving the
         feasibility band ``max(theta_0, violation_tol)``, or if it reduces the infeasibility without raising
         the cost by more than the infeasibility it removes (weighted by ``filter_weight``). With
-        ``feasible_iterates`` every trial is first restored onto the equalities. A trial after the first that
-        would end past ``deadline`` (predicted from the last trial's cost) is not started: ``_TIMED_OUT``."""
+        ``feasible_iterates`` every trial is first restored onto the equalities; one left outside the band by
+        its DT-CBF rows is judged again with its CBF slacks lifted onto them (``lift_trial_slacks``). A trial
+        after the first that would end past ``deadline`` (predicted from the last trial's cost) is not
+        started: ``_TIMED_OUT``."""
         red, opts = self.reduced, self.options
         theta0 = self._theta(point, lbw, ubw)
         band = max(theta0, opts.violation_tol)
         slope = min(slope, 0.0)
+        lift = opts.lift_trial_slacks and red.can_lift_slacks
+
+        def acceptable(trial: _Point, theta: float) -> bool:
+            descent = trial.f <= point.f + 1e-4 * alpha * slope + 1e-12 * abs(point.f) and theta <= band
+            restoring = (theta <= (1 - 1e-4) * theta0
+                         and trial.f <= point.f + opts.filter_weight * (theta0 - theta))
+            return bool(np.isfinite(trial.f) and (descent or restoring))
+
         alpha, trial_s = 1.0, 0.0
         while alpha >= opts.min_step:
             started = time.perf_counter()
@@ -564,10 +581,17 @@ class SqpSolver:
             if ok:
                 trial = _Point(w, *red.merit_terms(w, p))
                 theta = self._theta(trial, lbw, ubw)
-                descent = trial.f <= point.f + 1e-4 * alpha * slope + 1e-12 * abs(point.f) and theta <= band
-                restoring = (theta <= (1 - 1e-4) * theta0
-                             and trial.f <= point.f + opts.filter_weight * (theta0 - theta))
-                if np.isfinite(trial.f) and (descent or restoring):
+                if not acceptable(trial, theta) and theta > band and lift:
+                    # second-order correction for free: the step's linearization error left CBF rows
+                    # violated; their slacks absorb it (no equality holds a slack: nothing to restore)
+                    lifted = red.lift_slacks(trial.w, trial.G, ubw)
+                    if lifted is not None:
+                        trial = _Point(lifted, *red.merit_terms(lifted, p))
+                        theta = self._theta(trial, lbw, ubw)
+                        if acceptable(trial, theta):
+                            self.counters["slack_corrections"] += 1
+                            return trial, alpha
+                elif acceptable(trial, theta):
                     return trial, alpha
                 if self.trace is not None:
                     self.trace.append({"trial": alpha, "f0": point.f, "f": trial.f, "slope": slope,

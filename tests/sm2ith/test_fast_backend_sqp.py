@@ -265,3 +265,48 @@ def test_a_refused_iterate_is_executed_only_when_braking_would_violate_the_barri
     assert kind == expected
     if expected == "unconverged":
         np.testing.assert_allclose(plan.q, ctrl._plan_from_solution(main.outcomes[0], 1, 0).q)
+
+
+def test_a_trial_left_outside_the_band_by_its_cbf_rows_is_accepted_with_its_slacks_lifted(ridgeback):
+    """People crossing in front of the robot (the bench's 3-human scenario): level-0 solves whose full QP
+    step the linearization error leaves just outside the DT-CBF rows. With the trial's slacks lifted onto
+    those rows the full step is accepted, and these solves take fewer iterations in all than by backtracking
+    alone (which crawls at short steps), converging as often; every iterate returned is feasible."""
+    from bench import solver as bs
+
+    def level_solver(lift: bool):
+        ctrl = bs.make_controller("sqp", ridgeback, 3, N, SqpOptions(
+            fallback="none", max_iter=30, step_budget=None, lift_trial_slacks=lift))
+        return ctrl, ctrl.hierarchy(sc.tasks)
+
+    sc = bs.scenario(ridgeback, 3, 0)
+    ctrl, hier = level_solver(True)
+    solver = hier.solvers[0]
+    corrected = []
+
+    class Watch(_Recorder):
+        def solve(self, *args, **kwargs):
+            before = solver.counters["slack_corrections"]
+            res = super().solve(*args, **kwargs)
+            if solver.counters["slack_corrections"] > before:
+                corrected.append(self.calls[-1])
+            return res
+
+    hier.solvers = [Watch(solver)] + list(hier.solvers[1:])
+    sim.run(ctrl, sc, duration=4.0, stop_at_goal=False)
+    assert corrected, "no level-0 solve needed a slack correction while the people crossed"
+    solvers = {lift: level_solver(lift)[1].solvers[0] for lift in (True, False)}
+    iterations, converged = {True: 0, False: 0}, {True: 0, False: 0}
+    for call in corrected:
+        for lift, level in solvers.items():
+            res = level.solve(call["w0"], call["p"], None, None, None, call["lbw"], call["ubw"])
+            iterations[lift] += res.iterations
+            converged[lift] += res.converged
+            r = _residuals(hier.levels[0], res.w, call["p"], call["lbw"], call["ubw"])
+            for name in ("cbf", "cbf_reaction", "self_collision", "bounds"):
+                assert r[name] <= SqpOptions().violation_tol, (lift, name, r[name])
+    assert solvers[True].counters["slack_corrections"] >= len(corrected)
+    assert solvers[False].counters["slack_corrections"] == 0
+    # measured: 101 against 133 iterations over 10 solves, 8 of them converged either way (30 at most each)
+    assert iterations[True] < 0.9 * iterations[False], (len(corrected), iterations, converged)
+    assert converged[True] >= converged[False], (len(corrected), iterations, converged)
