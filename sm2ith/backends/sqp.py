@@ -14,7 +14,8 @@ Per level (see :mod:`sm2ith.backends.reduced` for the split of the NLP):
    least-squares form; solve it with DAQP (dual active set) on a working set of rows — those near their
    bounds and those active in the previous iteration — grown until its solution violates no row (so it
    is the full QP's solution); backtrack with a (cost, infeasibility) filter, every trial point restored
-   onto the equalities (chord Newton).
+   onto the equalities (chord Newton); a trial the linearization error leaves outside the DT-CBF rows is
+   judged again with its CBF slacks lifted onto them (``lift_trial_slacks``).
    For long horizons (``qp_solver``, chosen by size) the same QP is solved in the full space instead: every
    variable, the linearized equalities as constraints, PIQP's sparse interior point with its multistage
    KKT factorization on the variables in stage order -- no dense sensitivity is formed.
