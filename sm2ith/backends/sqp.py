@@ -582,17 +582,17 @@ class SqpSolver:
             if ok:
                 trial = _Point(w, *red.merit_terms(w, p))
                 theta = self._theta(trial, lbw, ubw)
-                if not acceptable(trial, theta) and theta > band and lift:
+                accepted = acceptable(trial, theta)
+                if not accepted and lift and theta > band:
                     # second-order correction for free: the step's linearization error left CBF rows
                     # violated; their slacks absorb it (no equality holds a slack: nothing to restore)
                     lifted = red.lift_slacks(trial.w, trial.G, ubw)
                     if lifted is not None:
                         trial = _Point(lifted, *red.merit_terms(lifted, p))
                         theta = self._theta(trial, lbw, ubw)
-                        if acceptable(trial, theta):
-                            self.counters["slack_corrections"] += 1
-                            return trial, alpha
-                elif acceptable(trial, theta):
+                        accepted = acceptable(trial, theta)
+                        self.counters["slack_corrections"] += accepted
+                if accepted:
                     return trial, alpha
                 if self.trace is not None:
                     self.trace.append({"trial": alpha, "f0": point.f, "f": trial.f, "slope": slope,
