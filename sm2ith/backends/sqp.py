@@ -19,7 +19,7 @@ Per level (see :mod:`sm2ith.backends.reduced` for the split of the NLP):
    For long horizons (``qp_solver``, chosen by size) the same QP is solved in the full space instead: every
    variable, the linearized equalities as constraints, PIQP's sparse interior point with its multistage
    KKT factorization on the variables in stage order -- no dense sensitivity is formed.
-3. *Check*: converged when the QP step is below ``step_tol`` and the inequalities hold to
+3. *Check*: converged when the QP step is below ``step_tol`` / ``slack_step_tol`` and the inequalities hold to
    ``violation_tol``.
 
 Real-time discipline (``step_budget``): the levels of one control step share a wall-time budget (the first
@@ -61,10 +61,19 @@ class SqpOptions:
 
     max_iter: int = 8
     """SQP iterations per level before the fallback."""
-    step_tol: float = 1e-3
-    """Converged when the QP step's largest entry (inputs, slacks) is below this..."""
+    step_tol: float = 1e-2
+    """Converged when the QP step's largest input entry (an acceleration, m/s^2 or rad/s^2) is below this,
+    ...: a step of 0.01 would change the first period's velocity by 1 mm/s and its position by 0.05 mm, and
+    the next control step plans again. Measured (Ridgeback, 3 humans, 3 seeds): 1e-3 -> 1e-2 cut the median
+    step 18.7 -> 16.7 ms at the same EE error (1.22 / 1.18 mm; IPOPT 1.17 mm)."""
+    slack_step_tol: float = 1e-3
+    """... its largest CBF-slack entry (m) below this, ..."""
     violation_tol: float = 1e-4
     """...and no inequality or bound is violated by more than this (IPOPT's ``constr_viol_tol``)."""
+    stop_before_short_step: bool = True
+    """Converged as soon as the QP step is that short at a feasible iterate, without taking it (no line search
+    for it). Measured at ``step_tol`` 1e-2 (Ridgeback, 3 humans): median step 16.7 -> 15.2 ms, EE error
+    1.18 / 1.23 mm. Both together on the Stretch 3 (3 humans): 23.1 -> 17.2 ms, EE error 3.21 / 3.20 mm."""
     filter_weight: float = 1e3
     """Cost increase the line search tolerates per unit of infeasibility removed (the CBF slacks' l1
     price)."""
@@ -274,6 +283,7 @@ class SqpSolver:
         self.trace: list | None = None
         """Set to a list to record one dict per SQP iteration (step, violation, line-search step...)."""
         self._iteration_s: float | None = None  # running mean of one iteration's wall time (budget planning)
+        self._v_is_slack = np.isin(self.reduced.V, self.reduced.slack_idx)  # which QP variables are CBF slacks
         horizon = int(nlp.variables["u"].shape[1]) if "u" in nlp.variables else 0
         self.sparse = options.qp_solver == "sparse" or (options.qp_solver == "auto"
                                                         and horizon >= options.sparse_min_horizon)
@@ -362,6 +372,10 @@ class SqpSolver:
             lam_x, lam_g = self._multipliers(lin, qp, lam)
             active = np.flatnonzero(lam[red.n_V:] != 0.0)
             step = float(np.max(np.abs(d), initial=0.0))
+            short = self._short(d)
+            if opts.stop_before_short_step and short and self._feasible(point, lbw, ubw):
+                converged = True  # stationary and feasible here: the short step is not taken
+                break
             tic = time.perf_counter()
             accepted = self._line_search(slope, dS, d, point, p, lbw, ubw, lin.lu, level_end)
             timings["line_search"] += time.perf_counter() - tic
@@ -371,7 +385,7 @@ class SqpSolver:
                 why = "time limit"
                 break
             if accepted is None:
-                if step <= opts.step_tol and self._feasible(point, lbw, ubw):
+                if short and self._feasible(point, lbw, ubw):
                     converged = True  # no progress possible, but already stationary and feasible
                 else:
                     why = "line search failed"
@@ -381,7 +395,7 @@ class SqpSolver:
                 self.trace.append({"it": it, "step": step, "alpha": alpha, "f": point.f,
                                    "active_rows": int(active.size), "viol": red.violation(point.G, point.w, lbw, ubw),
                                    "eq": float(np.max(np.abs(point.E), initial=0.0))})
-            if step <= opts.step_tol and self._feasible(point, lbw, ubw):
+            if short and self._feasible(point, lbw, ubw):
                 converged = True
                 break
         w, f = point.w, point.f
@@ -412,6 +426,12 @@ class SqpSolver:
                          success=converged, iterations=it, solve_ms=(time.perf_counter() - t0) * 1e3,
                          sqp_iterations=it, converged=converged, fallback="", budget_stop=budget_stop,
                          slack_refused=slack_refused, timings=_ms(timings))
+
+    def _short(self, d: np.ndarray) -> bool:
+        """Whether the QP step ``d`` (independent variables) is below the step tolerances."""
+        opts, slack = self.options, self._v_is_slack
+        return bool(np.max(np.abs(d[~slack]), initial=0.0) <= opts.step_tol
+                    and np.max(np.abs(d[slack]), initial=0.0) <= opts.slack_step_tol)
 
     def _failed_late(self) -> None:
         self.counters["late_failures"] += 1

@@ -307,6 +307,25 @@ def test_a_trial_left_outside_the_band_by_its_cbf_rows_is_accepted_with_its_slac
                 assert r[name] <= SqpOptions().violation_tol, (lift, name, r[name])
     assert solvers[True].counters["slack_corrections"] >= len(corrected)
     assert solvers[False].counters["slack_corrections"] == 0
-    # measured: 101 against 133 iterations over 10 solves, 8 of them converged either way (30 at most each)
+    # measured: 53 against 68 iterations over 10 solves, all converged either way (30 at most each)
     assert iterations[True] < 0.9 * iterations[False], (len(corrected), iterations, converged)
     assert converged[True] >= converged[False], (len(corrected), iterations, converged)
+
+
+@pytest.mark.parametrize("stop_before", [True, False])
+def test_a_short_step_at_a_feasible_iterate_ends_the_solve_with_or_without_taking_it(ridgeback, stop_before):
+    cfg = _config(3, "sqp")
+    ctrl = Controller(cfg, robot=ridgeback, backend=SqpBackend.from_config(cfg, SqpOptions(
+        fallback="none", max_iter=30, step_budget=None, stop_before_short_step=stop_before)))
+    state, humans, obstacles, tasks = _scene(ridgeback, 3, 0)
+    hier = ctrl.hierarchy(tasks)
+    for solver in hier.solvers:
+        solver.trace = []
+    out, hier, recs = _step(ctrl, state, humans, obstacles, tasks)
+    for solver, rec in zip(hier.solvers, recs):
+        res = rec.calls[-1]["res"]
+        steps_taken = [t for t in solver.trace if "it" in t]
+        assert res.converged and res.iterations >= 2
+        # stopping before it: the last iteration only checked (linearization and QP), it took no step
+        assert len(steps_taken) == res.iterations - (1 if stop_before else 0)
+        assert steps_taken[-1]["f"] == pytest.approx(res.cost)
