@@ -1,12 +1,12 @@
 """The scenario of an experiment run: ``deploy/scenarios/default.yaml`` with the controller's solver options.
 
-``make run``'s scenario leaves the controller on its defaults (IPOPT, every standard solver built
-before the first step). The experiments run the same services with two controller options added:
+``make run``'s scenario gives the controller ``--backend ${BACKEND}`` (the SQP by default) and builds every
+standard solver before the first step. The experiments run the same services with:
 
-- ``--backend ${BACKEND}``: the solver backend (default :data:`DEFAULT_BACKEND`, the SQP, about ten
-  times faster per step than IPOPT at the same solution quality, see ``runs/bench/solver.json``);
-- ``--no-prebuild`` unless asked otherwise: a run needs one or two task hierarchies, the prebuild
-  compiles four (about 25 s of every run's wall time); in lockstep the world waits for the first
+- ``BACKEND`` set (default :data:`DEFAULT_BACKEND`, the SQP, about five times faster per step than IPOPT
+  at the same solution quality, see ``runs/bench/solver.json``);
+- ``--no-prebuild`` on the controller unless asked otherwise: a run needs one or two task hierarchies, the
+  prebuild compiles four (about 25 s of every run's wall time); in lockstep the world waits for the first
   build (the scenario's ``GRACE_S``).
 
 :func:`write_scenario` writes the derived file into a run's folder; the runner launches that one.
@@ -30,7 +30,7 @@ SCENARIO_FILE = "scenario.yaml"
 
 def experiment_scenario(backend: str = DEFAULT_BACKEND, *, prebuild: bool = False,
                         base: Path = BASE_SCENARIO) -> dict[str, Any]:  # fmt: skip
-    """``base`` (parsed) with ``--backend ${BACKEND}`` (and ``--no-prebuild``) on its controller service."""
+    """``base`` (parsed) with ``BACKEND`` set (and ``--no-prebuild`` on its controller service)."""
     if backend not in available_backends():
         raise ValueError(f"backend {backend!r} is not available; choose from {', '.join(available_backends())}")
     data = copy.deepcopy(yaml.safe_load(base.read_text()))
@@ -38,10 +38,10 @@ def experiment_scenario(backend: str = DEFAULT_BACKEND, *, prebuild: bool = Fals
     if len(services) != 1:
         raise ValueError(f"{base}: expected one service called 'controller', found {len(services)}")
     args = [str(a) for a in services[0].get("args", [])]
-    if "--backend" in args:
-        raise ValueError(f"{base}: the controller already has --backend; the experiments set it")
-    args += ["--backend", "${BACKEND}"] + ([] if prebuild else ["--no-prebuild"])
-    services[0]["args"] = args
+    backend_at = args.index("--backend") + 1 if "--backend" in args else len(args)
+    if args[backend_at:backend_at + 1] != ["${BACKEND}"]:
+        raise ValueError(f"{base}: the controller must take --backend ${{BACKEND}}; the experiments set BACKEND")
+    services[0]["args"] = args + ([] if prebuild else ["--no-prebuild"])
     data.setdefault("vars", {})["BACKEND"] = backend
     data["description"] = f"{data.get('description', '')} [experiments: controller backend ${{BACKEND}}]"
     return data

@@ -4,6 +4,7 @@
 #   make run                                                   (python -m services.evaluator.session)
 #   make run ARGS="--set SCENE=fig6_stretch_1h"                robot, humans: pick a scene (deploy/scenes/)
 #   make run ARGS="--set METHOD=cvmm"                          sm2ith | cvmm | react | weighted
+#   make run ARGS="--set BACKEND=ipopt"                        the solver: sqp (real time) | ipopt (the reference)
 #   make run ARGS="--set MODE=realtime"                        lockstep | realtime (--set RATE=0.5: half speed)
 #   make run ARGS="--set MISSION=random_pick_place_ridgeback_ur10"   a mission file instead of the scene's
 #   make run ARGS="--set PREDICTOR=orca --set SEED=3 --without viz"
@@ -18,6 +19,7 @@ vars:
   SCENE: fig6_ridgeback_2h
   MISSION: ""            # empty: the scene's mission
   METHOD: sm2ith
+  BACKEND: sqp           # the controller's solver: sqp (real time, ~5x faster per step) | ipopt (the reference)
   MODE: lockstep
   PREDICTOR: cvmm        # cvmm | orca | none (desired velocities for the controller)
   SEED: "0"
@@ -73,8 +75,8 @@ services:
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: controller
     module: services.controller
-    args: [--scene, "${SCENE}", --method, "${METHOD}", "--${MODE}", --N, "${N}", --max-humans, "${MAX_HUMANS}",
-           --human-margin, "${HUMAN_MARGIN}", --wait-for, "tracker,predictor,sequencer"]
+    args: [--scene, "${SCENE}", --method, "${METHOD}", --backend, "${BACKEND}", "--${MODE}", --N, "${N}",
+           --max-humans, "${MAX_HUMANS}", --human-margin, "${HUMAN_MARGIN}", --wait-for, "tracker,predictor,sequencer"]
     depends_on: [router]
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: sequencer

@@ -1,4 +1,4 @@
-"""The experiments' scenario: make run's default.yaml with the controller's backend and no prebuild."""
+"""The experiments' scenario: make run's default.yaml with the controller's backend set and no prebuild."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def test_the_controller_gets_the_backend_and_no_prebuild_and_nothing_else_change
     base = load_scenario(BASE_SCENARIO, {"RUN_DIR": str(tmp_path)})
     args = controller_args(derived)
     assert args[args.index("--backend") + 1] == "sqp" and "--no-prebuild" in args
-    assert args[: len(controller_args(base))] == controller_args(base)
+    assert args == controller_args(base) + ["--no-prebuild"]  # make run's controller: the SQP by default too
     assert derived.names() == base.names()
     for name in base.names():
         if name != "controller":
@@ -32,3 +32,12 @@ def test_the_controller_gets_the_backend_and_no_prebuild_and_nothing_else_change
 def test_an_unknown_backend_is_named():
     with pytest.raises(ValueError, match="backend 'fast' is not available"):
         experiment_scenario("fast")
+
+
+def test_a_base_scenario_whose_controller_does_not_take_the_backend_variable_is_refused(tmp_path):
+    text = BASE_SCENARIO.read_text().replace('--backend, "${BACKEND}", ', "")
+    assert text != BASE_SCENARIO.read_text()
+    base = tmp_path / "base.yaml"
+    base.write_text(text)
+    with pytest.raises(ValueError, match=r"must take --backend \$\{BACKEND\}"):
+        experiment_scenario("sqp", base=base)
