@@ -62,14 +62,16 @@ class SqpOptions:
     max_iter: int = 8
     """SQP iterations per level before the fallback."""
     step_tol: float = 1e-2
-    """Converged when the QP step's largest input entry (an acceleration, m/s^2 or rad/s^2) is below this,
-    ...: a step of 0.01 would change the first period's velocity by 1 mm/s and its position by 0.05 mm, and
-    the next control step plans again. Measured (Ridgeback, 3 humans, 3 seeds): 1e-3 -> 1e-2 cut the median
-    step 18.7 -> 16.7 ms at the same EE error (1.22 / 1.18 mm; IPOPT 1.17 mm)."""
+    """Converged when the QP step's largest input entry (an acceleration, m/s^2 or rad/s^2) is below this, its
+    largest CBF-slack entry below ``slack_step_tol`` and no row is violated by more than ``violation_tol``.
+    An input step of 0.01 changes the first period's velocity by 1 mm/s and its position by 0.05 mm, and the
+    next control step plans again. Measured (Ridgeback, 3 humans, 3 seeds): 1e-3 -> 1e-2 cut the median step
+    18.7 -> 16.7 ms at the same EE error (1.22 / 1.18 mm; IPOPT 1.17 mm)."""
     slack_step_tol: float = 1e-3
-    """... its largest CBF-slack entry (m) below this, ..."""
+    """Largest CBF-slack entry (m) of a converged QP step."""
     violation_tol: float = 1e-4
-    """...and no inequality or bound is violated by more than this (IPOPT's ``constr_viol_tol``)."""
+    """Largest violation of an inequality or bound of a converged (or executable) iterate (IPOPT's
+    ``constr_viol_tol``)."""
     stop_before_short_step: bool = True
     """Converged as soon as the QP step is that short at a feasible iterate, without taking it (no line search
     for it). Measured at ``step_tol`` 1e-2 (Ridgeback, 3 humans): median step 16.7 -> 15.2 ms, EE error
@@ -611,7 +613,7 @@ class SqpSolver:
                         trial = _Point(lifted, *red.merit_terms(lifted, p))
                         theta = self._theta(trial, lbw, ubw)
                         accepted = acceptable(trial, theta)
-                        self.counters["slack_corrections"] += accepted
+                        self.counters["slack_corrections"] += int(accepted)
                 if accepted:
                     return trial, alpha
                 if self.trace is not None:
