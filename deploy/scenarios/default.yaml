@@ -87,6 +87,7 @@ services:
     exit_with: true
   - name: world
     module: services.world
+    # real time: the people start walking once the controller has built its solvers (lockstep waits anyway)
     args: [--scene, "${SCENE}", "--${MODE}", --seed, "${SEED}", --rate, "${RATE}", --grace-s, "${GRACE_S}",
-           --steps, "${STEPS}"]
+           --steps, "${STEPS}", --start-after, controller]
     depends_on: [router, evaluator, driver, tracker, predictor, controller, sequencer]

@@ -15,6 +15,11 @@ Two modes (docs/closed_loop.md):
   ``--grace-s`` wall seconds without an answer (``--start-timeout-s`` for step 0) it advances anyway,
   logs a warning and marks itself degraded for the rest of the run. In lockstep every output is
   published with congestion control BLOCK (:mod:`services.world.reliable`): nothing is dropped.
+
+In real time, ``--start-after controller`` holds simulated time at 0 (re-publishing the first tick every
+``--resend-s``) until the named services report ``running`` in their heartbeats, at most
+``--start-timeout-s``: the people then start walking when the robot can move, as in lockstep, instead
+of while the controller still builds its solvers (measured: ~6 s of a run).
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from schemas import (
     MissionEvent,
     RobotCommand,
     RobotState,
+    ServiceHeartbeat,
     StaticObstacles,
     WorldClock,
     WorldGroundTruth,
@@ -106,6 +112,36 @@ class Inbox:
             return True
 
 
+class StartGate:
+    """Which of ``names`` have not yet reported ``running`` in a heartbeat (real time's start)."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self.names = tuple(names)
+        self.waiting = set(self.names)
+        self._ready = threading.Event()
+        if not self.waiting:
+            self._ready.set()
+        self._lock = threading.Lock()
+
+    def on_heartbeat(self, beat: ServiceHeartbeat) -> None:
+        if beat.state != "running":
+            return
+        with self._lock:
+            self.waiting.discard(beat.service)
+            if not self.waiting:
+                self._ready.set()
+
+    def wait(self, timeout_s: float, stop: threading.Event, resend_s: float, resend) -> bool:
+        """Block until every named service has reported running (True), ``timeout_s`` wall seconds pass or
+        ``stop`` is set (False); ``resend()`` every ``resend_s`` meanwhile."""
+        deadline = time.monotonic() + timeout_s
+        while not self._ready.wait(min(resend_s, max(0.0, deadline - time.monotonic()))):
+            if stop.is_set() or time.monotonic() >= deadline:
+                return False
+            resend()
+        return True
+
+
 class WorldService:
     """The world's publishers, subscriptions and stepping loops around one :class:`WorldSim`."""
 
@@ -128,6 +164,9 @@ class WorldService:
         node.subscribe(MissionEvent, self.inbox.put_event)
         if self.lockstep:
             node.subscribe(RobotCommand, self.inbox.put_command, max_age_s=None, max_future_s=None)
+        self.start_gate = StartGate(getattr(args, "start_after", ()) or ())
+        for name in self.start_gate.waiting:
+            node.subscribe(ServiceHeartbeat, self.start_gate.on_heartbeat, name, max_age_s=None, max_future_s=None)
         self._last_log_ns = 0
 
     # ------------------------------------------------------------ callbacks
@@ -239,11 +278,19 @@ class WorldService:
     def run_realtime(self) -> int:
         sim, stop, a = self.sim, self.node.stop_event, self.args
         per_period = sim.section.physics_steps_per_period
-        wall0, sim0 = time.monotonic(), sim.now_ns
+        frames = [sim.measure()]
         self._publish_clock(0)
-        self._publish_frames([sim.measure()])
+        self._publish_frames(frames)
         self._publish_scene()
         self._pub_truth.put(sim.ground_truth())
+        if self.start_gate.waiting:
+            self.node.log.info("t = 0 held until %s report running", ", ".join(sorted(self.start_gate.waiting)))
+            if self.start_gate.wait(a.start_timeout_s, stop, a.resend_s, lambda: self._resend(0, frames)):
+                self.node.log.info("starting: %s running", ", ".join(self.start_gate.names))
+            elif not stop.is_set():
+                self.node.log.warning("starting after %.0f s without %s running", a.start_timeout_s,
+                                      ", ".join(sorted(self.start_gate.waiting)))  # fmt: skip
+        wall0, sim0 = time.monotonic(), sim.now_ns
         step = 0
         applied_stamp = -1
         while not stop.is_set() and not self._done(step // per_period):
@@ -301,14 +348,27 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--grace-s", dest="grace_s", type=positive_float, default=2.0,
                    help="lockstep: wall seconds to wait for the answer to a tick before advancing degraded (default 2)")
     w.add_argument("--start-timeout-s", dest="start_timeout_s", type=positive_float, default=60.0,
-                   help="lockstep: the same for step 0, while the stack comes up (default 60)")  # fmt: skip
+                   help="lockstep: the same for step 0, while the stack comes up; real time: the longest wait of "
+                        "--start-after (default 60)")  # fmt: skip
+    w.add_argument("--start-after", dest="start_after", type=service_names, default=(), metavar="NAMES",
+                   help="real time: hold t = 0 until these services (comma-separated) report running, e.g. the "
+                        "controller once its solvers are built (default: start at once; lockstep waits anyway)")
     w.add_argument("--resend-s", dest="resend_s", type=positive_float, default=0.5,
-                   help="lockstep: re-publish the pending tick this often, wall s (default 0.5)")  # fmt: skip
+                   help="re-publish the pending tick this often, wall s (lockstep; real time while --start-after "
+                        "holds t = 0; default 0.5)")  # fmt: skip
     w.add_argument("--duration-s", dest="duration_s", type=positive_float, default=None,
                    help="stop after this many simulated seconds (default: run until stopped)")  # fmt: skip
     w.add_argument("--steps", type=non_negative_int, default=0,
                    help="stop after this many control periods (default 0: no limit)")  # fmt: skip
     return parser
+
+
+def service_names(text: str) -> tuple[str, ...]:
+    """``"a,b"`` -> ``("a", "b")`` (argparse type of ``--start-after``)."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected service names separated by commas, got {text!r}")
+    return names
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -200,3 +200,43 @@ def test_realtime_world_runs_its_duration_at_the_configured_rates(router_process
         assert not any(t.sim_time_ns % PERIOD_NS for t in recorder.truth["wr"])
     finally:
         node.close()
+
+
+def test_realtime_world_holds_t0_until_the_start_after_services_report_running(router_process, client_config,
+                                                                               spawn, scene):
+    _, endpoint = router_process()
+    node = Node(client_config("realtime_test", endpoint), handle_signals=False)
+    controller = None
+    try:
+        recorder = Recorder(node)
+        time.sleep(0.3)
+        world = spawn("services.world", "--scene", str(scene), "--realtime", "--rate", "4", "--duration-s", "1.0",
+                      "--start-after", "controller", "--resend-s", "0.2", "--robot-id", "ws", "--connect", endpoint)
+        assert wait_for(lambda: recorder.resends["ws"] >= 3, 20), world.log.read_text()  # type: ignore[attr-defined]
+        with recorder.lock:  # held: tick 0 re-published, time not advanced
+            assert recorder.ticks["ws"] == [(0, 0)]
+        assert world.poll() is None
+        # a "controller" that is alive but still building its solvers does not start the world
+        controller = Node(client_config("controller", endpoint, robot_id="ws"), handle_signals=False)
+        controller.publish_heartbeat()
+        time.sleep(0.6)
+        with recorder.lock:
+            assert recorder.ticks["ws"] == [(0, 0)]
+        controller.set_state("running")
+        controller.publish_heartbeat()
+        assert world.wait(30) == 0
+        with recorder.lock:
+            ticks = list(recorder.ticks["ws"])
+        assert ticks[-1] == (100, 1_000_000_000) and len(ticks) > 50
+        assert "starting: controller running" in world.log.read_text()  # type: ignore[attr-defined]
+    finally:
+        if controller is not None:
+            controller.close()
+        node.close()
+
+
+def test_start_after_needs_service_names():
+    from services.world.service import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--scene", "x", "--start-after", " , "])
