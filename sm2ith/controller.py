@@ -242,7 +242,7 @@ class Controller:
         c, nlp, mem = self.config, level.nlp, self._memory
         N = c.N
         if mem is not None:
-            u = np.concatenate([mem.u[:, 1:], self._traj.braking_inputs(mem.x[:, -1])[:, :1]], axis=1)
+            u = np.concatenate([mem.u[:, 1:], self._traj.braking_input(mem.x[:, -1])[:, None]], axis=1)
             xs = self._traj.rollout(x0, u)
         else:
             xs, u = self._traj.braking(x0)
@@ -332,7 +332,7 @@ class Controller:
         pred = hum[: len(humans)].transpose(0, 2, 1)
         mem = self._memory
         if mem is not None and self._reuse < c.max_plan_reuse:
-            u = np.concatenate([mem.u[:, 1:], tt.braking_inputs(mem.x[:, -1])[:, :1]], axis=1)
+            u = np.concatenate([mem.u[:, 1:], tt.braking_input(mem.x[:, -1])[:, None]], axis=1)
             u = np.clip(u, r.u_min[:, None], r.u_max[:, None])
             X = tt.rollout(x0, u)
             h = tt.barrier_trajectory(X[: r.nq], hum, radii, obst)

@@ -33,20 +33,19 @@ class TrajectoryTools:
             xs.append(np.asarray(self._step(xs[-1], u[:, k])).ravel())
         return np.stack(xs, axis=1)
 
-    def braking(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The braking trajectory from ``x``: states nx x (N+1) and the inputs (nu x N) that bring every
-        pseudo-velocity to rest as fast as the input limits allow (one roll-out computes both)."""
-        r, c = self.robot, self.config
-        xs, us = [np.asarray(x, dtype=float)], []
-        for _ in range(c.N):
-            u = np.clip(-xs[-1][r.nq:] / c.dt, r.u_min, r.u_max)
-            us.append(u)
-            xs.append(np.asarray(self._step(xs[-1], u)).ravel())
-        return np.stack(xs, axis=1), np.stack(us, axis=1)
+    def braking_input(self, x: np.ndarray) -> np.ndarray:
+        """The input (nu) that brings every pseudo-velocity of ``x`` to rest as fast as the input limits allow."""
+        r = self.robot
+        return np.clip(-np.asarray(x, dtype=float)[r.nq:] / self.config.dt, r.u_min, r.u_max)
 
-    def braking_inputs(self, x: np.ndarray) -> np.ndarray:
-        """Inputs (nu x N) that bring every pseudo-velocity to rest as fast as the input limits allow."""
-        return self.braking(x)[1]
+    def braking(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The braking trajectory from ``x``: states nx x (N+1) and inputs nu x N (:meth:`braking_input` at
+        every stage; one roll-out computes both)."""
+        xs, us = [np.asarray(x, dtype=float)], []
+        for _ in range(self.config.N):
+            us.append(self.braking_input(xs[-1]))
+            xs.append(np.asarray(self._step(xs[-1], us[-1])).ravel())
+        return np.stack(xs, axis=1), np.stack(us, axis=1)
 
     def state_bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds (nx x N) of x_1..x_N, widened where the measured state is past a limit, or will be

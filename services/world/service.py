@@ -42,6 +42,7 @@ from schemas import (
     WorldGroundTruth,
     WorldObjects,
 )
+from services.launcher.scenario import split_names
 from services.runtime import Node, ServiceConfig, SimClock, Topic, run_node, service_parser
 from services.runtime.cli import non_negative_int, positive_float
 from services.runtime.clock import NS_PER_S
@@ -350,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--start-timeout-s", dest="start_timeout_s", type=positive_float, default=60.0,
                    help="lockstep: the same for step 0, while the stack comes up; real time: the longest wait of "
                         "--start-after (default 60)")  # fmt: skip
-    w.add_argument("--start-after", dest="start_after", type=service_names, default=(), metavar="NAMES",
+    w.add_argument("--start-after", dest="start_after", type=split_names, default=(), metavar="NAMES",
                    help="real time: hold t = 0 until these services (comma-separated) report running, e.g. the "
                         "controller once its solvers are built (default: start at once; lockstep waits anyway)")
     w.add_argument("--resend-s", dest="resend_s", type=positive_float, default=0.5,
@@ -361,14 +362,6 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--steps", type=non_negative_int, default=0,
                    help="stop after this many control periods (default 0: no limit)")  # fmt: skip
     return parser
-
-
-def service_names(text: str) -> tuple[str, ...]:
-    """``"a,b"`` -> ``("a", "b")`` (argparse type of ``--start-after``)."""
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    if not names:
-        raise argparse.ArgumentTypeError(f"expected service names separated by commas, got {text!r}")
-    return names
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -81,7 +81,7 @@ def test_arm_bounds_widen_only_along_the_braking_trajectory(stretch):
     nu[3] = -0.2
     x0 = np.concatenate([q, nu])
     lo, hi = tools.state_bounds(x0)
-    braking = tools.rollout(x0, tools.braking_inputs(x0))[:, 1:]
+    braking = tools.braking(x0)[0][:, 1:]
     assert np.all(braking[4] >= lo[4] - 1e-12) and braking[4].min() < 0.0  # braking stays admissible
     np.testing.assert_allclose(lo[4], np.minimum(0.0, braking[4]))  # and nothing beyond it
     assert lo[4, -1] == pytest.approx(braking[4].min())
