@@ -16,7 +16,7 @@ from experiments.claims import Check, Claim, ClaimResult, RateCheck, render
 from experiments.metrics import ARRIVAL_M, PERSONAL_SPACE_M, RETREAT_MIN_M, SETTLE_M
 from experiments.plots import METHOD_LABELS, ROBOT_LABELS
 from experiments.studies import STUDY_TITLES
-from experiments.table import levels, select, values
+from experiments.table import STEP_COLUMNS, levels, select, values
 
 ROBOTS = ("ridgeback_ur10", "stretch3")
 
@@ -216,6 +216,39 @@ def per_run_table(records: list[dict[str, Any]], metrics: Sequence[str]) -> list
     return lines + [""]
 
 
+def _total(records: list[dict[str, Any]], column: str) -> int | None:
+    """The sum of ``column`` over ``records`` (None if no record has it)."""
+    known = [r[column] for r in records if isinstance(r.get(column), int) and not isinstance(r.get(column), bool)]
+    return sum(known) if known else None
+
+
+def _count(n: int | None) -> str:
+    return "n/a" if n is None else str(n)
+
+
+def step_table(records: list[dict[str, Any]]) -> list[str]:
+    """Per method (and robot, if several): the control steps of its runs by what they executed, the
+    fallbacks among them and the steps the driver's separation monitor held back."""
+    counted = [r for r in records if r.get("control_steps") is not None]
+    if not counted:
+        return ["These runs' records have no per-kind step counts (an evaluator from before them); fallback steps "
+                f"(plans whose status was not `ok`) in all: {_count(_total(records, 'fallback_steps'))}.", ""]
+    fields = ("robot", "method") if len(levels(counted, "robot")) > 1 else ("method",)
+    kinds = [c.removeprefix("steps_") for c in STEP_COLUMNS]
+    head = [*fields, "runs", "steps", *kinds, "fallback steps", "fallback %", "held by monitor", "held %"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key, group in groups_of(counted, fields):
+        total, fallbacks = _total(group, "control_steps"), _total(group, "fallback_steps")
+        held = _total(group, "steps_held_by_monitor")
+        pct = ["n/a" if n is None or not total else f"{100.0 * n / total:.1f}" for n in (fallbacks, held)]
+        cells = [str(k) for k in key] + [str(len(group)), _count(total)]
+        cells += [_count(_total(group, c)) for c in STEP_COLUMNS]
+        cells += [_count(fallbacks), pct[0], _count(held), pct[1]]
+        lines.append("| " + " | ".join(cells) + " |")
+    missing = len(records) - len(counted)
+    return lines + [""] + ([f"({missing} run(s) without per-kind counts left out.)", ""] if missing else [])
+
+
 def not_succeeded(records: list[dict[str, Any]]) -> list[str]:
     bad = [r for r in records if not r.get("success")]
     if not bad:
@@ -236,10 +269,21 @@ DEFINITIONS = f"""- **success**: the mission ended with `done` (the sequencer's 
 - **mean deviation from the optimal base path**: the time-mean distance of the base from the straight leg it is on:
   the `base_line` task's start → goal where there is one (Studies A, C and the sweep), else the segment between where
   the base was at the leg's start and end (the pick-and-place legs of Study B).
+- **control steps by what they executed** (`steps_<kind>`, the evaluator's count of the controller's plans by
+  `step_kind`, and of its hold commands): `solved` (every level of the hierarchy solved), `partial` (a lower level
+  failed: the upper levels' plan), `unconverged` (the first level's feasible but unconverged iterate, where braking
+  would violate the barrier), `rescue` (the top task re-planned with constant-velocity predictions after the
+  interactive solve failed), `shifted` (the previous plan shifted by one step), `brake` (a braking trajectory),
+  `hold` (no solve: the robot held still, e.g. before the first task hierarchy). **fallback steps**
+  (`fallback_steps`): every control step that was not `solved`; `control_steps`: all of them.
 - **monitor share** (`monitor_share_pct`, not in the paper): the share of control steps whose command the driver's
-  speed-and-separation monitor slowed or stopped (`driver_interventions` / `solver_steps`). Its protective distance
-  assumes a person may walk at the robot at 1.6 m/s (ISO 13855) for the robot's whole stopping time, so it grows with
-  the robot's speed (about 2.2 m for the Stretch 3 at full speed, whose 0.3 m/s² base takes 1 s to stop).
+  speed-and-separation monitor slowed or stopped (`steps_held_by_monitor` / `control_steps`: a step counts when the
+  monitor changed the commanded velocity in one of the driver's 10 ms substeps during it, or, for a driver without
+  substep counters, when its safety status was slowing/stopping/stopped then; records from before that count:
+  `driver_interventions` / `solver_steps`); `monitor_time_share`: the share of all substeps it changed. Its
+  protective distance assumes a person may walk at the robot at 1.6 m/s (ISO 13855) for the robot's whole stopping
+  time, so it grows with the robot's speed (about 2.2 m for the Stretch 3 at full speed, whose 0.3 m/s² base takes
+  1 s to stop).
 - **time in personal space** (not in the paper): a person's centre within {PERSONAL_SPACE_M} m of the robot's body.
 - **mean robot-human distance**: the time-mean, over the mission, of the distance from the robot's body (nearest
   collision-sphere surface) to the nearest person's centre.
@@ -310,6 +354,7 @@ def write_report(study: str, records: list[dict[str, Any]], figures: Sequence[Pa
     for r in results:
         lines += render(r)
     lines += ["## Per-group medians", ""] + median_table(study, records)
+    lines += ["## Control steps by what they executed", ""] + step_table(records)
     if study == "C":
         lines += ["## Each run", ""] + per_run_table(records, TABLE_METRICS["C"] + ("min_human_distance_m",))
     lines += ["## Runs that did not complete their mission", ""] + not_succeeded(records)

@@ -29,6 +29,7 @@ from experiments.measure import measure
 from experiments.recorded import TraceError, kinematics, load_trace
 from experiments.scenario import DEFAULT_BACKEND, write_scenario
 from experiments.studies import RunSpec
+from schemas.plan import STEP_KINDS
 from services.launcher import Stack
 from services.launcher.scenario import ScenarioError
 from services.launcher.stack import LaunchError
@@ -42,7 +43,7 @@ SUMMARY_FIELDS = (
     "mission_status", "mission_time_s", "mission_reason", "collisions", "collision_time_s",
     "obstacle_collisions", "min_human_distance_m", "min_obstacle_distance_m", "time_in_intimate_space_s",
     "solver_p50_ms", "solver_p95_ms", "solver_max_ms", "solver_steps", "holds", "driver_interventions",
-    "sim_time_s",
+    "sim_time_s", "steps_held_by_monitor", "monitor_time_share",
 )  # fmt: skip
 
 
@@ -239,6 +240,21 @@ def nav_time(record: dict[str, Any]) -> float | None:
         "recorded_mission_time_s")
 
 
+def step_counts(summary: dict[str, Any]) -> dict[str, Any]:
+    """The run's control steps by what they executed (``steps_<kind>``), ``control_steps`` (all of them)
+    and ``fallback_steps``: every step that was not ``solved`` (a partial, unconverged, rescue, shifted or
+    braking plan, or a hold without a solve). A summary without per-kind counts (an evaluator from before
+    them): the kinds unknown (None) and ``fallback_steps`` its plans whose status was not ``ok``."""
+    steps = summary.get("steps")
+    if isinstance(steps, dict):
+        counts = {f"steps_{kind}": int(steps.get(kind) or 0) for kind in STEP_KINDS}
+        total = sum(counts.values())
+        return counts | {"control_steps": total, "fallback_steps": total - counts["steps_solved"]}
+    statuses = summary.get("solver_statuses") or {}
+    return {f"steps_{kind}": None for kind in STEP_KINDS} | {
+        "control_steps": None, "fallback_steps": sum(n for s, n in statuses.items() if s != "ok")}
+
+
 def run_one(spec: RunSpec, study_dir: Path, ports: PortPool, timeout_s: float,
             backend: str = DEFAULT_BACKEND) -> dict[str, Any]:  # fmt: skip
     """Run ``spec`` (the controller on ``backend``); its metrics record (also ``<run folder>/metrics.json``)."""
@@ -250,8 +266,7 @@ def run_one(spec: RunSpec, study_dir: Path, ports: PortPool, timeout_s: float,
     summary = _read_summary(folder)
     record: dict[str, Any] = spec.labels() | {"backend": backend} | outcome(summary, launched, timeout_s)
     record |= {k: summary.get(k) for k in SUMMARY_FIELDS}
-    statuses = summary.get("solver_statuses") or {}
-    record["fallback_steps"] = sum(n for s, n in statuses.items() if s != "ok")
+    record |= step_counts(summary)
     record |= recorded_metrics(folder, spec.robot)
     record["nav_time_s"] = nav_time(record)
     record |= {"exit_reason": launched.get("exit_reason"), "wall_time_s": round(time.monotonic() - started, 1),

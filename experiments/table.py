@@ -12,6 +12,11 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from schemas.plan import STEP_KINDS
+
+#: A run's control steps by what they executed (the evaluator's ``steps``: solved, partial, unconverged,
+#: rescue, shifted, brake, hold), one column each.
+STEP_COLUMNS = tuple(f"steps_{kind}" for kind in STEP_KINDS)
 #: The columns written first, in this order; any other keys follow, sorted.
 COLUMNS = (
     "study", "run_id", "task", "variant", "robot", "n_h", "method", "seed", "scene", "max_humans",
@@ -21,7 +26,8 @@ COLUMNS = (
     "time_in_intimate_space_s", "time_in_personal_space_s", "mean_human_distance_m", "min_human_distance_m", "collisions",
     "collision_time_s", "obstacle_collisions", "min_obstacle_distance_m", "retreated", "retreat_m",
     "retreat_start_s", "resume_s", "resumed", "regained_s", "plan_advances_s", "solver_p50_ms", "solver_p95_ms",
-    "solver_max_ms", "solver_steps", "fallback_steps", "holds", "driver_interventions", "sim_time_s",
+    "solver_max_ms", "solver_steps", "control_steps", *STEP_COLUMNS, "fallback_steps", "steps_held_by_monitor",
+    "monitor_time_share", "holds", "driver_interventions", "sim_time_s",
     "wall_time_s", "exit_reason", "trace_error", "run_dir",
 )  # fmt: skip
 
@@ -86,10 +92,19 @@ def _ratio_pct(numerator: str, denominator: str):
     return share
 
 
+def _monitor_share_pct(record: dict[str, Any]) -> float | None:
+    """Control steps the driver's separation monitor slowed or stopped, % of all steps; a record from before
+    ``steps_held_by_monitor``: its interventions per solve instead."""
+    if record.get("steps_held_by_monitor") is not None:
+        return _ratio_pct("steps_held_by_monitor", "control_steps")(record)
+    return _ratio_pct("driver_interventions", "solver_steps")(record)
+
+
 #: Metrics computed from a record's other fields (so reports built from older ``metrics.csv`` files have them).
 DERIVED = {
-    # control steps the driver's separation monitor slowed or stopped (of the controller's steps), %
-    "monitor_share_pct": _ratio_pct("driver_interventions", "solver_steps"),
+    "monitor_share_pct": _monitor_share_pct,
+    # control steps that were not solved (a fallback plan or a hold), % of all steps
+    "fallback_share_pct": _ratio_pct("fallback_steps", "control_steps"),
 }
 
 

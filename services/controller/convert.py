@@ -18,7 +18,7 @@ import numpy as np
 
 from schemas import HumanPredictions, HumanTracks, RobotCommand, RobotState, StaticObstacles, TaskHierarchy
 from schemas import Plan as PlanMessage
-from schemas.plan import HumanTrajectory, LevelStats, SolverStats
+from schemas.plan import STATUS_OF_STEP_KIND, HumanTrajectory, LevelStats, SolverStats
 from schemas.tasks import ArmPostureTask as ArmPostureSpec
 from schemas.tasks import BaseLineTask as BaseLineSpec
 from schemas.tasks import BasePositionTask as BasePositionSpec
@@ -33,9 +33,11 @@ from sm2ith.validation import InvalidInput, validate_humans, validate_obstacles,
 AVOIDED_STATUSES = ("confirmed", "lost")
 #: Heading weight of a base line task for a differential-drive base (keeps it along the line).
 DIFF_DRIVE_HEADING_WEIGHT = 0.3
-#: The core's fallback kinds -> the wire's SolveStatus.
-SOLVE_STATUS = {"none": "ok", "partial": "ok", "rescue": "ok", "unconverged": "ok", "shifted": "fallback_shifted",
-                "braking": "fallback_brake"}  # fmt: skip
+#: What the core executed (``StepStats.fallback``, every value ``Controller.step`` sets) -> the wire's
+#: ``SolverStats.step_kind``; the wire's ``status`` follows from the kind (``STATUS_OF_STEP_KIND``).
+#: The wire's ``hold`` (a stop without a solve) is the planner's, never the core's.
+STEP_KIND = {"none": "solved", "partial": "partial", "unconverged": "unconverged", "rescue": "rescue",
+             "shifted": "shifted", "braking": "brake"}  # fmt: skip
 MAX_NAME = 256
 
 
@@ -185,15 +187,26 @@ def command_message(out: ControllerOutput, stamp_ns: int, robot_name: str, sourc
                         plan_seq=plan_seq)  # fmt: skip
 
 
+def step_kind(fallback: str) -> str:
+    """The wire's ``step_kind`` of what the core executed (``StepStats.fallback``); ``ValueError`` for a
+    kind this module does not know: a step that cannot say what it executed is not published (the
+    planner then holds)."""
+    try:
+        return STEP_KIND[fallback]
+    except KeyError:
+        raise ValueError(f"the core executed a {fallback!r} plan, which has no wire step_kind "
+                         f"(known: {sorted(STEP_KIND)})") from None  # fmt: skip
+
+
 def solver_stats(out: ControllerOutput, backend: str, step: int) -> SolverStats:
-    """The wire form of a step's statistics."""
+    """The wire form of a step's statistics: ``step_kind`` what it executed, ``status`` its verdict."""
     stats = out.stats
     levels = [LevelStats(level=lv.level, task=lv.task[:MAX_NAME], status=str(lv.status)[:MAX_NAME],
                          iterations=max(0, int(lv.iterations)), solve_ms=max(0.0, _finite(lv.solve_ms)),
                          cost=_finite(lv.cost)) for lv in stats.levels]  # fmt: skip
-    status = SOLVE_STATUS.get(stats.fallback, "failed")
-    return SolverStats(backend=backend, status=status, levels=levels, total_ms=max(0.0, _finite(stats.total_ms)),
-                       step=step)  # fmt: skip
+    kind = step_kind(stats.fallback)
+    return SolverStats(backend=backend, status=STATUS_OF_STEP_KIND[kind], step_kind=kind, levels=levels,
+                       total_ms=max(0.0, _finite(stats.total_ms)), step=step)  # fmt: skip
 
 
 def plan_message(out: ControllerOutput, stamp_ns: int, robot_name: str, method: str, track_ids: Sequence[int],

@@ -14,6 +14,13 @@ vertical cylinder (planar distance, as the controller models people) and each st
 
 Solver numbers come from the controller's ``Plan`` stats, mission numbers from ``MissionEvent``
 stamps (simulated time in simulation), command numbers from ``RobotCommand`` stamps.
+
+Control steps, by what they executed (``steps``): each ``Plan``'s ``stats.step_kind`` (``solved``,
+``partial``, ``unconverged``, ``rescue``, ``shifted``, ``brake``), and ``hold`` for each hold command
+(``RobotCommand.source == "hold"``: the controller held the robot still without a solve and publishes
+no plan for it; a repeated answer to the same tick, same stamp, is one step). ``fallback_steps``: every
+step that was not ``solved``. ``steps_held_by_monitor``: the steps during which the driver's separation
+monitor held the command back (:class:`MonitorLog`).
 """
 
 from __future__ import annotations
@@ -27,11 +34,17 @@ from typing import Any
 import numpy as np
 
 import robots
-from schemas import MissionEvent, Plan, RobotCommand, SafetyStatus, StaticObstacles, WorldGroundTruth
+from schemas import MissionEvent, Plan, RobotCommand, RobotState, SafetyStatus, StaticObstacles, WorldGroundTruth
+from schemas.plan import STEP_KINDS
 
 INTIMATE_SPACE_M = 0.45
 #: Version of :meth:`RunMetrics.state` (a restarted evaluator only takes a state of this version).
-STATE_VERSION = 1
+#: 2: step kinds, step times, the separation monitor's statuses.
+STATE_VERSION = 2
+#: The step kind of a hold command (the controller sends no plan for it).
+HOLD = "hold"
+#: The driver's safety states in which a command is being held back (slowed or stopped).
+HOLDING_STATES = ("slowing", "stopping", "stopped")
 #: Longest time one ground-truth sample is taken to stand for, s.
 MAX_SAMPLE_S = 0.5
 NS_PER_S = 1e9
@@ -189,47 +202,180 @@ class SafetyLog:
 
 
 class SolverLog:
-    """Step times and statuses from the controller's plans; commands and holds from its commands."""
+    """Step times, statuses and step kinds from the controller's plans; commands and holds from its
+    commands; when each step ran (for :meth:`MonitorLog.held_steps`)."""
 
     def __init__(self) -> None:
         self.step_ms: list[float] = []
         self.statuses: Counter[str] = Counter()
+        self.kinds: Counter[str] = Counter()  # plans by step_kind
         self.methods: Counter[str] = Counter()
         self.commands = 0
-        self.holds = 0
+        self.holds = 0  # hold commands, a repeated answer to a tick included
+        self.hold_steps = 0  # hold commands of distinct stamps
         self.sources: Counter[str] = Counter()
         self.last_command_ns: int | None = None
+        self.last_hold_ns: int | None = None
         self.max_gap_s = 0.0
+        self.step_times: list[tuple[int, int]] = []  # (stamp_ns, dt_ns) of every step: plans and holds
 
     def on_plan(self, plan: Plan) -> None:
         self.step_ms.append(plan.stats.total_ms)
         self.statuses[plan.stats.status] += 1
         self.methods[plan.method] += 1
+        if plan.stats.step_kind != HOLD:  # a hold is counted from its command
+            self.kinds[plan.stats.step_kind] += 1
+            self.step_times.append((plan.stamp_ns, round(plan.dt * NS_PER_S)))
 
     def on_command(self, cmd: RobotCommand) -> None:
         self.commands += 1
         self.sources[cmd.source] += 1
-        self.holds += cmd.source == "hold"
+        if cmd.source == HOLD:
+            self.holds += 1
+            if cmd.stamp_ns != self.last_hold_ns:
+                self.hold_steps += 1
+                self.step_times.append((cmd.stamp_ns, round(cmd.dt * NS_PER_S)))
+            self.last_hold_ns = cmd.stamp_ns
         if self.last_command_ns is not None and cmd.stamp_ns > self.last_command_ns:
             self.max_gap_s = max(self.max_gap_s, (cmd.stamp_ns - self.last_command_ns) / NS_PER_S)
         if self.last_command_ns is None or cmd.stamp_ns > self.last_command_ns:
             self.last_command_ns = cmd.stamp_ns
 
+    def steps(self) -> dict[str, int]:
+        """Control steps per kind, every kind listed (0 if none)."""
+        return {kind: self.hold_steps if kind == HOLD else self.kinds.get(kind, 0) for kind in STEP_KINDS}
+
     def state(self) -> dict[str, Any]:
         return {"step_ms": [round(x, 3) for x in self.step_ms], "statuses": dict(self.statuses),
-                "methods": dict(self.methods), "commands": self.commands, "holds": self.holds,
-                "sources": dict(self.sources), "last_command_ns": self.last_command_ns,
-                "max_gap_s": self.max_gap_s}  # fmt: skip
+                "kinds": dict(self.kinds), "methods": dict(self.methods), "commands": self.commands,
+                "holds": self.holds, "hold_steps": self.hold_steps, "sources": dict(self.sources),
+                "last_command_ns": self.last_command_ns, "last_hold_ns": self.last_hold_ns,
+                "max_gap_s": self.max_gap_s, "step_times": [list(t) for t in self.step_times]}  # fmt: skip
 
     def restore(self, data: dict[str, Any]) -> None:
         self.step_ms = [float(x) for x in data["step_ms"]]
         self.statuses, self.methods = Counter(data["statuses"]), Counter(data["methods"])
-        self.commands, self.holds = int(data["commands"]), int(data["holds"])
+        self.kinds = Counter(data["kinds"])
+        self.commands, self.holds, self.hold_steps = int(data["commands"]), int(data["holds"]), int(data["hold_steps"])
         self.sources = Counter(data["sources"])
         self.last_command_ns, self.max_gap_s = data["last_command_ns"], float(data["max_gap_s"])
+        self.last_hold_ns = data["last_hold_ns"]
+        self.step_times = [(int(t), int(dt)) for t, dt in data["step_times"]]
 
     def percentile(self, q: float) -> float | None:
         return float(np.percentile(self.step_ms, q)) if self.step_ms else None
+
+
+def monitor_substeps(status: SafetyStatus) -> tuple[int, int] | None:
+    """``(intervened_substeps, substeps)`` of a ``SafetyStatus``: the driver's 10 ms substeps since it
+    started in which the separation monitor changed the commanded velocity, and all of them; None if the
+    status does not count them (``substeps`` 0, or a driver from before the counters)."""
+    intervened, substeps = getattr(status, "intervened_substeps", None), getattr(status, "substeps", None)
+    if isinstance(intervened, int) and isinstance(substeps, int) and substeps > 0:
+        return intervened, substeps
+    return None
+
+
+class MonitorLog:
+    """When the driver's speed-and-separation monitor held commands back, from ``SafetyStatus`` (and
+    ``RobotState``, for a driver without substep counters).
+
+    A status describes the driver's tick that ended at its stamp, and the driver publishes one on every
+    change of state and periodically. A control step stamped ``t`` with period ``dt`` ran its command over
+    ``(t, t + dt]``; it was held by the monitor if
+
+    - the driver counts substeps (some status has ``substeps`` > 0, :func:`monitor_substeps`): the monitor
+      changed the velocity in a substep between a status and the one before it (``intervened_substeps``
+      grew), and that stretch overlaps the step;
+    - else (a driver without the counters), by state: a status stamped in ``(t, t + dt]`` (with none in
+      it, the last one before) is ``slowing``, ``stopping`` or ``stopped`` and not the watchdog's. The
+      status is the watchdog's (supervisor's) while it overrides the command, else the monitor's;
+      ``RobotState.mode`` follows the watchdog only (``running`` while it lets the command through), so a
+      holding status stamped like a non-running robot state is the watchdog's.
+
+    ``time_share``: ``intervened_substeps / substeps`` of the newest counts (since the driver started).
+    """
+
+    def __init__(self) -> None:
+        self.stamps: list[int] = []
+        self.states: list[str] = []
+        self.intervened: list[int] = []  # intervened_substeps of each status (0 if it has none)
+        self.counting = False  # some status counted substeps: the driver has the counters
+        self.watchdog_runs: list[list[int]] = []  # [first, last] stamps of consecutive non-running robot states
+        self._in_run = False
+        self.substeps: tuple[int, int] | None = None  # the newest (intervened_substeps, substeps)
+        self._newest_counted_ns = -1
+
+    def on_safety(self, status: SafetyStatus) -> None:
+        counts = monitor_substeps(status)
+        self.stamps.append(status.stamp_ns)
+        self.states.append(status.state)
+        self.intervened.append(int(getattr(status, "intervened_substeps", 0) or 0))
+        self.counting |= counts is not None
+        if counts is not None and (self.substeps is None or status.stamp_ns >= self._newest_counted_ns):
+            self.substeps, self._newest_counted_ns = counts, status.stamp_ns
+
+    def on_state(self, state: RobotState) -> None:
+        if state.mode == "running":
+            self._in_run = False
+        elif self._in_run and state.stamp_ns >= self.watchdog_runs[-1][1]:
+            self.watchdog_runs[-1][1] = state.stamp_ns
+        else:
+            self.watchdog_runs.append([state.stamp_ns, state.stamp_ns])
+            self._in_run = True
+
+    def _watchdog_at(self, stamps: np.ndarray) -> np.ndarray:
+        out = np.zeros(len(stamps), dtype=bool)
+        for first, last in self.watchdog_runs:
+            out |= (stamps >= first) & (stamps <= last)
+        return out
+
+    def held_steps(self, step_times: list[tuple[int, int]]) -> int:
+        """How many of the steps ``(stamp_ns, dt_ns)`` the monitor held back (see the class docstring)."""
+        if not self.stamps or not step_times:
+            return 0
+        order = np.argsort(np.asarray(self.stamps, dtype=np.int64), kind="stable")
+        stamps = np.asarray(self.stamps, dtype=np.int64)[order]
+        times = np.asarray(step_times, dtype=np.int64).reshape(-1, 2)
+        start, end = times[:, 0], times[:, 0] + times[:, 1]
+        lo = np.searchsorted(stamps, start, side="right")  # the first status after the step's start
+        if self.counting:
+            counts = np.asarray(self.intervened, dtype=np.int64)[order]
+            grew = np.diff(counts, prepend=0)
+            flags = np.where(grew >= 0, grew, counts) > 0  # a restarted driver counts from 0 again
+            # the statuses whose stretch (previous stamp, stamp] overlaps (start, end]: lo .. the first at/after end
+            # (no status after the start yet: hi == lo, not held)
+            hi = np.minimum(np.searchsorted(stamps, end, side="left"), len(stamps) - 1) + 1
+        else:
+            flags = np.isin(np.asarray(self.states)[order], HOLDING_STATES) & ~self._watchdog_at(stamps)
+            hi = np.searchsorted(stamps, end, side="right")  # past the last status at or before the end
+        before = np.concatenate([[0], np.cumsum(flags)])  # flagged statuses among the first i
+        inside = before[hi] - before[lo] > 0
+        if self.counting:
+            return int(np.sum(inside))
+        previous = np.where(lo > 0, flags[np.maximum(lo - 1, 0)], False)
+        return int(np.sum(np.where(hi > lo, inside, previous)))
+
+    def time_share(self) -> float | None:
+        """The share of the driver's substeps in which the monitor changed the command (None: not counted)."""
+        return None if self.substeps is None else self.substeps[0] / self.substeps[1]
+
+    def state(self) -> dict[str, Any]:
+        return {"stamps": self.stamps, "states": self.states, "intervened": self.intervened,
+                "counting": self.counting, "watchdog_runs": self.watchdog_runs, "in_run": self._in_run,
+                "substeps": list(self.substeps) if self.substeps else None,
+                "newest_counted_ns": self._newest_counted_ns}  # fmt: skip
+
+    def restore(self, data: dict[str, Any]) -> None:
+        self.stamps, self.states = [int(t) for t in data["stamps"]], [str(s) for s in data["states"]]
+        self.intervened, self.counting = [int(c) for c in data["intervened"]], bool(data["counting"])
+        if not len(self.stamps) == len(self.states) == len(self.intervened):
+            raise ValueError("monitor: stamps, states and intervened differ in length")
+        self.watchdog_runs = [[int(a), int(b)] for a, b in data["watchdog_runs"]]
+        self._in_run = bool(data["in_run"])
+        counts = data["substeps"]
+        self.substeps = (int(counts[0]), int(counts[1])) if counts else None
+        self._newest_counted_ns = int(data["newest_counted_ns"])
 
 
 class RunMetrics:
@@ -240,16 +386,21 @@ class RunMetrics:
         self.mission = MissionLog()
         self.safety = SafetyLog(robot_name)
         self.solver = SolverLog()
+        self.monitor = MonitorLog()
         self.interventions = 0
         self.safety_states: Counter[str] = Counter()
         self._last_safety = ""
         self.started_wall = time.monotonic()
 
     def on_safety(self, status: SafetyStatus) -> None:
+        self.monitor.on_safety(status)
         self.interventions = max(self.interventions, status.interventions)
         if status.state != self._last_safety:
             self.safety_states[status.state] += 1
             self._last_safety = status.state
+
+    def on_state(self, state: RobotState) -> None:
+        self.monitor.on_state(state)
 
     def on_event(self, ev: MissionEvent) -> bool:
         """Take a mission event (live or from the sequencer's history); False if already counted."""
@@ -258,7 +409,8 @@ class RunMetrics:
     def state(self) -> dict[str, Any]:
         """Everything accumulated so far (JSON-ready): a restarted evaluator goes on from it (:meth:`restore`)."""
         return {"version": STATE_VERSION, "labels": self.labels, "mission": self.mission.state(),
-                "safety": self.safety.state(), "solver": self.solver.state(), "interventions": self.interventions,
+                "safety": self.safety.state(), "solver": self.solver.state(), "monitor": self.monitor.state(),
+                "interventions": self.interventions,
                 "safety_states": dict(self.safety_states), "last_safety": self._last_safety,
                 "started_wall": self.started_wall}  # fmt: skip
 
@@ -271,6 +423,7 @@ class RunMetrics:
             self.mission.restore(data["mission"])
             self.safety.restore(data["safety"])
             self.solver.restore(data["solver"])
+            self.monitor.restore(data["monitor"])
             self.interventions = int(data["interventions"])
             self.safety_states = Counter(data["safety_states"])
             self._last_safety = str(data["last_safety"])
@@ -281,6 +434,8 @@ class RunMetrics:
     def summary(self) -> dict[str, Any]:
         """The run's numbers (JSON-ready; distances None when nothing was measured)."""
         s, m, v = self.safety, self.mission, self.solver
+        steps = v.steps()
+        share = self.monitor.time_share()
 
         def finite(x: float) -> float | None:
             return round(x, 4) if math.isfinite(x) else None
@@ -307,6 +462,10 @@ class RunMetrics:
             "solver_max_ms": ms(max(v.step_ms) if v.step_ms else None),
             "solver_steps": len(v.step_ms),
             "solver_statuses": dict(v.statuses),
+            "steps": steps,
+            "fallback_steps": sum(n for kind, n in steps.items() if kind != "solved"),
+            "steps_held_by_monitor": self.monitor.held_steps(v.step_times),
+            "monitor_time_share": None if share is None else round(share, 4),
             "commands": v.commands,
             "holds": v.holds,
             "command_sources": dict(v.sources),

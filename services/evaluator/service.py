@@ -68,6 +68,7 @@ class Evaluator:
     def _on_state(self, state: RobotState) -> None:
         if self.metrics.safety.robot is None and state.robot_name in robots.ROBOT_NAMES:
             self.metrics.safety.set_robot(state.robot_name)
+        self.metrics.on_state(state)
 
     def summary(self) -> dict[str, Any]:
         with self.lock:
@@ -167,10 +168,12 @@ def evaluate(node: Node, args: argparse.Namespace) -> int:
     if not evaluator.has_start:
         catch_up()
     summary = save()
-    node.log.info("mission %s in %s s; collisions %d; min distance %s m; intimate %s s; solver p50 %s / p95 %s ms",
-                  summary["mission_status"], summary["mission_time_s"], summary["collisions"],
-                  summary["min_human_distance_m"], summary["time_in_intimate_space_s"], summary["solver_p50_ms"],
-                  summary["solver_p95_ms"])  # fmt: skip
+    node.log.info("mission %s in %s s; collisions %d; min distance %s m; intimate %s s; solver p50 %s / p95 %s ms; "
+                  "steps %s, %d held by the separation monitor", summary["mission_status"], summary["mission_time_s"],
+                  summary["collisions"], summary["min_human_distance_m"], summary["time_in_intimate_space_s"],
+                  summary["solver_p50_ms"], summary["solver_p95_ms"],
+                  ", ".join(f"{k} {n}" for k, n in summary["steps"].items() if n) or "none",
+                  summary["steps_held_by_monitor"])  # fmt: skip
     return 0
 
 
@@ -178,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = service_parser(
         SERVICE, EVALUATOR_DOC,
         inputs=[Topic(WorldGroundTruth, note="collisions, distances"), Topic(StaticObstacles), Topic(Plan),
-                Topic(RobotCommand), Topic(SafetyStatus), Topic(MissionEvent), Topic(RobotState, note="robot name")],
+                Topic(RobotCommand), Topic(SafetyStatus), Topic(MissionEvent),
+                Topic(RobotState, note="robot name, watchdog mode")],
     )  # fmt: skip
     e = parser.add_argument_group("evaluator options")
     e.add_argument("--out", required=True, metavar="DIR", help=f"directory of {SUMMARY_FILE}")

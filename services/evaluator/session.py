@@ -82,6 +82,23 @@ def _recordings(folder: Path) -> list[tuple[str, Path]]:
     return found + [("rerun", p) for p in sorted(folder.glob("*.rrd"))]
 
 
+def _steps(summary: dict[str, Any]) -> str:
+    """The control steps by what they executed, the fallbacks among them and those the driver's separation
+    monitor held back (a summary from before per-kind counts: its fallback statuses)."""
+    steps = summary.get("steps")
+    if not isinstance(steps, dict):
+        statuses = {k: v for k, v in (summary.get("solver_statuses") or {}).items() if k != "ok"}
+        return "fallbacks: " + (", ".join(f"{k} {v}" for k, v in statuses.items()) or "none")
+    kinds = ", ".join(f"{kind} {n}" for kind, n in steps.items() if n or kind == "solved")
+    text = f"steps {sum(steps.values())}: {kinds} ({summary.get('fallback_steps', 0)} fallbacks)"
+    held = summary.get("steps_held_by_monitor")
+    if held is not None:
+        share = summary.get("monitor_time_share")
+        text += f"; {held} held back by the separation monitor" + (f" ({share:.1%} of the time)"
+                                                                   if isinstance(share, float) else "")
+    return text
+
+
 def format_summary(summary: dict[str, Any], folder: Path | str) -> str:
     """The summary as the lines ``make run`` prints."""
     s = summary
@@ -90,8 +107,6 @@ def format_summary(summary: dict[str, Any], folder: Path | str) -> str:
     status = s.get("mission_status", "n/a")
     mission = f"{status}" + (f" in {_value(s, 'mission_time_s', ' s')} of simulated time" if s.get("mission_time_s")
                              is not None else "") + (f" - {s['mission_reason']}" if s.get("mission_reason") else "")
-    statuses = {k: v for k, v in (s.get("solver_statuses") or {}).items() if k != "ok"}
-    fallbacks = ", ".join(f"{k} {v}" for k, v in statuses.items()) or "none"
     rows = [
         ("run", what or "n/a"),
         ("mission", mission),
@@ -102,7 +117,7 @@ def format_summary(summary: dict[str, Any], folder: Path | str) -> str:
         ("intimate space", f"{_value(s, 'time_in_intimate_space_s', ' s')} with a person's centre within "
                            f"{s.get('intimate_space_m', 0.45)} m of the robot"),
         ("solver", f"p50 {_value(s, 'solver_p50_ms', ' ms', 0)}, p95 {_value(s, 'solver_p95_ms', ' ms', 0)} over "
-                   f"{s.get('solver_steps', 0)} steps (fallbacks: {fallbacks})"),
+                   f"{s.get('solver_steps', 0)} solves; {_steps(s)}"),
         ("commands", f"{s.get('commands', 0)} ({s.get('holds', 0)} holds), largest gap "
                      f"{_value(s, 'max_command_gap_s', ' s')} of simulated time"),
         ("wall time", f"{_value(s, 'wall_time_s', ' s', 1)} for the run ({_value(s, 'mission_wall_time_s', ' s', 1)} "

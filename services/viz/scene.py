@@ -48,7 +48,9 @@ COVARIANCE_SIGMA = 2.0
 TIMELINE = "stamp"
 #: Stamps at or after this are wall-clock (Unix) times; earlier ones are simulated durations.
 WALL_CLOCK_MIN_NS = 10**17  # 1973
-SOLVE_STATUS_CODE = {"ok": 0, "fallback_shifted": 1, "fallback_brake": 2, "failed": 3}
+#: The plan's ``stats.status`` as a plotted number (the codes of the first statuses kept; newer ones after).
+SOLVE_STATUS_CODE = {"ok": 0, "fallback_shifted": 1, "fallback_brake": 2, "failed": 3, "fallback_partial": 4,
+                     "fallback_unconverged": 5, "fallback_rescue": 6, "fallback_hold": 7}  # fmt: skip
 SAFETY_STATE_CODE = {"ok": 0, "slowing": 1, "stopping": 2, "stopped": 3}
 CIRCLE_SEGMENTS = 32
 #: Spacing of the points of the robot's base trail, m.
@@ -220,7 +222,7 @@ class SceneConverter:
         if stats.status != "ok":
             level = "ERROR" if stats.status == "failed" else "WARN"
             failing = ", ".join(f"L{lv.level} {lv.task}: {lv.status}" for lv in stats.levels)
-            text = f"step {stats.step}: {stats.status} ({failing})"
+            text = f"step {stats.step}: {stats.status}, executed {stats.step_kind} ({failing})"
             items.append(LogItem("log/solver", rr.TextLog(text, level=level)))
         return items
 

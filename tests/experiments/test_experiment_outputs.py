@@ -31,6 +31,46 @@ def test_monitor_share_is_derived_from_the_interventions_and_steps():
     assert values(rows, "monitor_share_pct") == [25.0, 0.0]
 
 
+def test_monitor_and_fallback_shares_from_the_step_counts_when_a_record_has_them():
+    rows = [{"driver_interventions": 3, "solver_steps": 100, "steps_held_by_monitor": 20, "control_steps": 80,
+             "fallback_steps": 8}]  # fmt: skip
+    assert values(rows, "monitor_share_pct") == [25.0] and values(rows, "fallback_share_pct") == [10.0]
+
+
+def test_csv_has_a_column_per_step_kind_after_the_solver_columns(tmp_path):
+    from experiments.table import STEP_COLUMNS
+
+    assert STEP_COLUMNS == ("steps_solved", "steps_partial", "steps_unconverged", "steps_rescue", "steps_shifted",
+                            "steps_brake", "steps_hold")  # fmt: skip
+    row = {"run_id": "r", "control_steps": 12, "fallback_steps": 2, "steps_held_by_monitor": 1,
+           **dict.fromkeys(STEP_COLUMNS, 0), "steps_solved": 10, "steps_rescue": 2}  # fmt: skip
+    write_csv(tmp_path / "m.csv", [row])
+    header = (tmp_path / "m.csv").read_text().splitlines()[0].split(",")
+    at = header.index("solver_steps")
+    assert header[at + 1: at + 12] == ["control_steps", *STEP_COLUMNS, "fallback_steps", "steps_held_by_monitor",
+                                       "monitor_time_share"]  # fmt: skip
+    assert read_csv(tmp_path / "m.csv")[0]["steps_rescue"] == 2
+
+
+def test_report_counts_the_steps_of_each_method_by_kind(tmp_path):
+    records = synthetic_records(["C"], "full", seed=3)
+    for i, r in enumerate(records):
+        kinds = {"steps_solved": 100, "steps_partial": 0, "steps_unconverged": 0, "steps_rescue": 4 if
+                 r["method"] == "sm2ith" else 0, "steps_shifted": 1, "steps_brake": 0, "steps_hold": 2}
+        r |= kinds | {"control_steps": sum(kinds.values()), "fallback_steps": sum(kinds.values()) - 100,
+                      "steps_held_by_monitor": 10}  # fmt: skip
+    report = finish_study("C", records, tmp_path / "C", preset="full")["report"].read_text()
+    section = report.split("## Control steps by what they executed")[1].split("##")[0]
+    runs = {m: len(select(records, method=m)) for m in ("sm2ith", "cvmm")}
+    assert "| method | runs | steps | solved | partial | unconverged | rescue | shifted | brake | hold |" in section
+    n = runs["sm2ith"]
+    assert (f"| sm2ith | {n} | {107 * n} | {100 * n} | 0 | 0 | {4 * n} | {n} | 0 | {2 * n} | {7 * n} | 6.5 | "
+            f"{10 * n} | 9.3 |") in section, section
+    assert "every control step that was not `solved`" in report
+    bare = finish_study("C", synthetic_records(["C"], "full", seed=3), tmp_path / "C2", preset="full")
+    assert "no per-kind step counts" in bare["report"].read_text()
+
+
 @pytest.mark.parametrize("study", ["A", "B", "C", "sweep"])
 def test_finish_study_writes_csv_figures_and_report(tmp_path, study):
     records = split_by_study(synthetic_records([study], "full", seed=1), [study])[study]

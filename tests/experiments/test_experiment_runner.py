@@ -59,3 +59,20 @@ def test_nav_time_falls_back_on_the_recording_when_the_evaluator_missed_the_star
     assert nav_time({"success": True, "mission_time_s": 38.8, "recorded_mission_time_s": 38.9}) == 38.8
     assert nav_time({"success": True, "mission_time_s": None, "recorded_mission_time_s": 38.8}) == 38.8
     assert nav_time({"success": False, "mission_time_s": 90.0}) is None
+
+
+def test_step_counts_are_a_column_per_kind_and_fallbacks_are_every_step_not_solved():
+    from experiments.runner import step_counts
+
+    summary = {"steps": {"solved": 90, "partial": 1, "unconverged": 2, "rescue": 3, "shifted": 4, "brake": 5,
+                         "hold": 6},
+               "solver_statuses": {"ok": 90, "fallback_partial": 1, "fallback_unconverged": 2, "fallback_rescue": 3,
+                                   "fallback_shifted": 4, "fallback_brake": 5}}  # fmt: skip
+    counts = step_counts(summary)
+    assert counts == {"steps_solved": 90, "steps_partial": 1, "steps_unconverged": 2, "steps_rescue": 3,
+                      "steps_shifted": 4, "steps_brake": 5, "steps_hold": 6, "control_steps": 111,
+                      "fallback_steps": 21}  # fmt: skip
+    rescued = step_counts({"steps": {"solved": 0, "rescue": 1}})  # a rescue is a fallback, not "ok"
+    assert rescued["steps_rescue"] == 1 and rescued["fallback_steps"] == 1 and rescued["steps_hold"] == 0
+    old = step_counts({"solver_statuses": {"ok": 7, "fallback_brake": 2}})  # an evaluator from before step kinds
+    assert old["fallback_steps"] == 2 and old["steps_rescue"] is None and old["control_steps"] is None

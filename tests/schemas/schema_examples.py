@@ -102,7 +102,7 @@ def examples() -> dict[str, Message]:
             q_trajectory=[[0.1 * k, 0.0, 0.0, 0.1, 0.2] for k in range(N + 1)],
             human_trajectories=[HumanTrajectory(track_id=1, trajectory=_line(N + 1, 2.0))],
             stats=SolverStats(
-                backend="gn-sqp-piqp", status="ok", total_ms=31.5, step=10,
+                backend="gn-sqp-piqp", status="ok", step_kind="solved", total_ms=31.5, step=10,
                 levels=[LevelStats(level=0, task="ee_position", status="Solve_Succeeded", iterations=2,
                                    solve_ms=14.0, cost=1.3e-4)],
             ),

@@ -12,6 +12,7 @@ from schema_examples import examples
 
 from schemas import MESSAGE_TYPES
 from schemas.export import JSON_SCHEMA_DIALECT, export_schemas, json_schema
+from schemas.plan import STATUS_OF_STEP_KIND, STEP_KINDS
 
 try:
     import jsonschema
@@ -72,3 +73,18 @@ def test_cli_export_and_help(tmp_path):
     help_text = subprocess.run([*run, "--help"], cwd=REPO, capture_output=True, text=True, check=True).stdout
     assert "export" in help_text
     assert subprocess.run([*run], cwd=REPO, capture_output=True).returncode != 0
+
+
+def test_plan_schema_lists_every_step_kind_and_keeps_older_plans_valid():
+    stats = json_schema(MESSAGE_TYPES["Plan"])["$defs"]["SolverStats"]
+    kind = stats["properties"]["step_kind"]
+    assert kind["enum"] == list(STEP_KINDS) and kind["default"] == "solved"
+    assert all(f"'{k}'" in kind["description"] for k in STEP_KINDS)  # each kind is documented
+    assert "step_kind" not in stats["required"] and "status" in stats["required"]
+    assert set(STATUS_OF_STEP_KIND.values()) <= set(stats["properties"]["status"]["enum"])
+    plan = json_schema(MESSAGE_TYPES["Plan"])
+    data = examples()["Plan"].model_dump(mode="json")
+    del data["stats"]["step_kind"]
+    validate(data, plan)  # a plan from before step_kind
+    with pytest.raises(Violation):
+        validate(data | {"stats": data["stats"] | {"step_kind": "guessed"}}, plan)

@@ -77,6 +77,10 @@ CASES = [
     ("RobotState", _setting("mode", "flying"), "mode"),
     ("HumanTracks", _setting("tracks.0.status", "ghost"), "tracks.0.status"),
     ("Plan", _setting("stats.status", "meh"), "stats.status"),
+    ("Plan", _setting("stats.step_kind", "guessed"), "stats.step_kind"),
+    # a status that says otherwise than the step's kind (a rescue is not "ok")
+    ("Plan", _setting("stats.step_kind", "rescue"), "stats.status"),
+    ("Plan", lambda d: d["stats"].update(status="fallback_brake", step_kind="shifted"), "stats.status"),
     ("Plan", _setting("method", "magic"), "method"),
     ("StaticObstacles", _setting("obstacles.0.kind", "square"), "obstacles.0.kind"),
     ("TaskHierarchy", _setting("levels.0.frame", "robot"), "levels.0.frame"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -11,6 +12,7 @@ from schema_examples import examples
 
 import schemas
 from schemas import MESSAGE_TYPES, Message, RobotState, decode, encode
+from schemas.plan import STATUS_OF_STEP_KIND, STEP_KINDS
 
 
 def test_every_message_type_has_an_example_and_a_distinct_topic():
@@ -69,3 +71,24 @@ def test_any_finite_floats_round_trip_exactly(q, nu):
     decoded = decode(RobotState, encode(message))
     assert decoded.q == q and decoded.nu == nu
     assert all(math.copysign(1, a) == math.copysign(1, b) for a, b in zip(decoded.q, q))
+
+
+@pytest.mark.parametrize(("status", "kind"), [("ok", "solved"), ("fallback_shifted", "shifted"),
+                                              ("fallback_brake", "brake"), ("failed", "solved")])  # fmt: skip
+def test_a_plan_from_before_step_kind_decodes_with_the_kind_its_status_tells(status, kind):
+    plan = examples()["Plan"]
+    old = plan.model_dump(mode="json")
+    del old["stats"]["step_kind"]
+    old["stats"]["status"] = status
+    decoded = decode(type(plan), json.dumps(old))
+    assert decoded.stats.step_kind == kind and decoded.stats.status == status
+
+
+@pytest.mark.parametrize("kind", STEP_KINDS)
+def test_every_step_kind_round_trips_with_its_status(kind):
+    plan = examples()["Plan"]
+    stats = plan.stats.model_copy(update={"step_kind": kind, "status": STATUS_OF_STEP_KIND[kind]})
+    message = plan.model_copy(update={"stats": stats})
+    decoded = decode(type(plan), encode(message))
+    assert decoded == message and decoded.stats.step_kind == kind
+    assert (decoded.stats.status == "ok") == (kind == "solved")

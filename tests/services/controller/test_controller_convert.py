@@ -3,17 +3,26 @@ braking rows, and the messages built from a core output."""
 
 from __future__ import annotations
 
+import ast
+import inspect
+
 import numpy as np
 import pytest
 
 import robots
-from schemas import HumanPredictions, HumanTracks, RobotState, StaticObstacles, TaskHierarchy
+import sm2ith.controller
+from schemas import HumanPredictions, HumanTracks, RobotState, StaticObstacles, TaskHierarchy, decode, encode
+from schemas import Plan as PlanMessage
+from schemas.plan import STEP_KINDS
 from schemas.humans import HumanPrediction, Track
 from schemas.world import StaticObstacle
 from services.controller.convert import (
-    InputRejected, braking_rows, command_message, humans_input, obstacles_input, plan_message, robot_state_input,
-    tasks_input,
+    STEP_KIND, InputRejected, braking_rows, command_message, humans_input, obstacles_input, plan_message,
+    robot_state_input, tasks_input,
 )  # fmt: skip
+from services.controller.planner import Planner, StepInputs
+from services.evaluator.metrics import RunMetrics
+from sm2ith.config import ControllerConfig
 from sm2ith.state import Command, ControllerOutput, LevelStats, Plan, StepStats
 from sm2ith.tasks import ArmPostureTask, BasePathTask, BasePositionTask, EEPositionTask
 
@@ -193,13 +202,89 @@ def test_command_rows_are_the_plans_velocity_at_each_step_start_and_its_accelera
     assert cmd.stamp_ns == 42 and cmd.valid_for_s == pytest.approx(0.4) and cmd.plan_seq == 3
 
 
-@pytest.mark.parametrize("fallback, status", [("none", "ok"), ("partial", "ok"), ("shifted", "fallback_shifted"),
-                                              ("braking", "fallback_brake"), ("weird", "failed")])
-def test_plan_message_carries_the_plan_the_humans_and_sane_stats(fallback, status):
+#: Every kind the core executes (StepStats.fallback), what the wire says it executed, and its status.
+EXECUTED = [("none", "solved", "ok"), ("partial", "partial", "fallback_partial"),
+            ("unconverged", "unconverged", "fallback_unconverged"), ("rescue", "rescue", "fallback_rescue"),
+            ("shifted", "shifted", "fallback_shifted"), ("braking", "brake", "fallback_brake")]  # fmt: skip
+
+
+@pytest.mark.parametrize("fallback, kind, status", EXECUTED, ids=[e[0] for e in EXECUTED])
+def test_plan_message_carries_the_plan_the_humans_and_sane_stats(fallback, kind, status):
     out = core_output(humans=2, fallback=fallback)
     msg = plan_message(out, 42, RIDGEBACK.name, "sm2ith", [11, 5], "ipopt", step=9)
     assert msg.horizon == 4 and len(msg.q_trajectory) == 5 and msg.times[-1] == pytest.approx(0.4)
     assert [h.track_id for h in msg.human_trajectories] == [11, 5]
     np.testing.assert_allclose(msg.human_trajectories[1].trajectory, out.plan.humans[1])
-    assert msg.stats.status == status and msg.stats.step == 9
+    assert msg.stats.step_kind == kind and msg.stats.status == status and msg.stats.step == 9
+    assert (msg.stats.status == "ok") == (kind == "solved")  # only a solved step is "ok"
     assert msg.stats.levels[0].cost == 0.0 and msg.stats.levels[0].iterations == 7  # NaN cost made finite
+    assert decode(PlanMessage, encode(msg)).stats.step_kind == kind  # as the recorder and evaluator read it
+
+
+def test_a_kind_the_wire_does_not_know_is_refused_not_reported_as_ok():
+    with pytest.raises(ValueError, match="'weird'"):
+        plan_message(core_output(fallback="weird"), 42, RIDGEBACK.name, "sm2ith", [0], "ipopt", step=1)
+
+
+def _kinds_the_core_sets() -> set[str]:
+    """The string values ``Controller.step`` assigns to ``stats.fallback`` and ``Controller._fallback``
+    returns as its kind, read from the core's source."""
+    tree = ast.parse(inspect.getsource(sm2ith.controller))
+    found: set[str] = set()
+
+    def strings(node) -> set[str]:
+        return {n.value for n in ast.walk(node) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+
+    for fn in ast.walk(tree):
+        if not isinstance(fn, ast.FunctionDef):
+            continue
+        for node in ast.walk(fn):
+            if fn.name == "step" and isinstance(node, ast.Assign) and any(
+                    isinstance(t, ast.Attribute) and t.attr == "fallback" for t in node.targets):
+                found |= strings(node.value)
+            if fn.name == "_fallback" and isinstance(node, ast.Return) and isinstance(node.value, ast.Tuple):
+                found |= strings(node.value.elts[-1])
+    return found
+
+
+def test_every_kind_the_core_executes_has_a_wire_step_kind():
+    assert _kinds_the_core_sets() == set(STEP_KIND) == {e[0] for e in EXECUTED}
+    assert set(STEP_KIND.values()) == set(STEP_KINDS) - {"hold"}  # a hold is the planner's, not the core's
+
+
+class RescuingCore:
+    """A stand-in for the core whose every step executes a rescue plan (its interactive solve failed)."""
+
+    def step(self, state, humans, obstacles, tasks) -> ControllerOutput:
+        return core_output(humans=0, fallback="rescue")
+
+    def reset(self) -> None:
+        pass
+
+
+def test_a_step_that_executes_a_rescue_plan_is_counted_as_rescue_not_ok():
+    planner = Planner(ControllerConfig(robot=RIDGEBACK.name, max_obstacles=0))
+    planner.core = RescuingCore()
+    task = hierarchy({"kind": "base_position", "target": [1.0, -0.5]})
+    result = planner.step(StepInputs(state_msg(), hierarchy=task), stamp_ns=100)
+    assert result.plan is not None and result.command is not None and not result.held
+    stats = result.plan.stats
+    assert stats.step_kind == "rescue" and stats.status == "fallback_rescue" != "ok"
+    metrics = RunMetrics(RIDGEBACK.name)  # the evaluator, fed the plan as recorded
+    metrics.solver.on_plan(decode(PlanMessage, encode(result.plan)))
+    metrics.solver.on_command(result.command)
+    summary = metrics.summary()
+    assert summary["steps"]["rescue"] == 1 and summary["steps"]["solved"] == 0 and summary["fallback_steps"] == 1
+    assert summary["solver_statuses"] == {"fallback_rescue": 1}
+
+
+def test_a_hold_sends_no_plan_and_is_counted_as_hold_from_its_command():
+    planner = Planner(ControllerConfig(robot=RIDGEBACK.name, max_obstacles=0))
+    planner.core = RescuingCore()  # never reached: without a task hierarchy the robot is held
+    result = planner.step(StepInputs(state_msg()), stamp_ns=100)
+    assert result.held == "no task hierarchy yet" and result.plan is None and result.command.source == "hold"
+    metrics = RunMetrics(RIDGEBACK.name)
+    metrics.solver.on_command(result.command)
+    metrics.solver.on_command(result.command)  # the same answer again (a repeated lockstep tick): one step
+    summary = metrics.summary()
+    assert summary["steps"]["hold"] == 1 and summary["fallback_steps"] == 1 and summary["solver_steps"] == 0

@@ -12,7 +12,10 @@ import pytest
 from schemas import MissionEvent
 from services.evaluator.metrics import RunMetrics
 from services.evaluator.service import STATE_FILE, restored_metrics, supervisor, write_json
-from tests.services.evaluator.test_evaluator_metrics import NS, ROBOT, command, plan, position_at_clearance, truth
+from schemas.plan import STATUS_OF_STEP_KIND
+from tests.services.evaluator.test_evaluator_metrics import (
+    NS, ROBOT, command, plan, position_at_clearance, robot_state, safety, truth,
+)  # fmt: skip
 
 LOG = logging.getLogger("test")
 
@@ -34,17 +37,27 @@ def test_events_late_out_of_order_and_repeated_count_once():
     assert [e["event"] for e in s["mission_events"]] == ["started", "task_switched", "done"]
 
 
+KINDS = ("solved", "rescue", "solved", "brake", "partial", "solved", "shifted")
+MONITOR = ("ok", "slowing", "ok", "stopping", "stopped", "ok")
+
+
 def accumulate(m: RunMetrics, t0: float, n: int) -> None:
     touching = position_at_clearance(m.safety, -0.05)
     far = (touching[0] + 5.0, touching[1])
     for k in range(n):
-        m.safety.on_ground_truth(truth(t0 + 0.1 * k, touching if k % 4 == 1 else far))
-        m.solver.on_plan(plan(10.0 + k))
-        m.solver.on_command(command(t0 + 0.1 * k))
+        t = t0 + 0.1 * k
+        m.safety.on_ground_truth(truth(t, touching if k % 4 == 1 else far))
+        kind = KINDS[round(t * 10) % len(KINDS)]
+        m.solver.on_plan(plan(10.0 + k, STATUS_OF_STEP_KIND[kind], t, kind))
+        m.solver.on_command(command(t, "hold" if k == 3 else "sm2ith/ipopt/pred:cvmm"))
+        state = MONITOR[round(t * 10) % len(MONITOR)]
+        m.on_state(robot_state(t + 0.1, "stopped" if k == 5 and state == "stopped" else "running"))
+        m.on_safety(safety(t + 0.1, state))
 
 
 def comparable(summary: dict) -> dict:
-    return {k: v for k, v in summary.items() if k != "wall_time_s"}
+    """The summary without its wall times (they depend on how busy the machine is)."""
+    return {k: v for k, v in summary.items() if k not in ("wall_time_s", "mission_wall_time_s")}
 
 
 def test_state_round_trips_through_json_and_a_restored_run_goes_on_as_if_never_stopped():
@@ -58,7 +71,9 @@ def test_state_round_trips_through_json_and_a_restored_run_goes_on_as_if_never_s
         accumulate(m, 0.8, 8)
         m.on_event(event("done", 1.6, 1))
     assert second.safety.collisions == 4 and second.solver.commands == 16
-    assert comparable(second.summary()) == comparable(whole.summary())
+    summary = second.summary()
+    assert summary["steps"]["rescue"] > 0 and summary["steps"]["hold"] == 2 and summary["steps_held_by_monitor"] > 0
+    assert comparable(summary) == comparable(whole.summary())
 
 
 def test_a_bad_state_is_refused_with_the_reason():
