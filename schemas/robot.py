@@ -90,4 +90,24 @@ class SafetyStatus(Message):
     last_command_age_s: NonNegativeFloat | None = Field(
         default=None, description="Age of the newest command, s (None: no command received yet)"
     )
-    interventions: NonNegativeInt = Field(default=0, description="Times the supervisor overrode commands")
+    interventions: NonNegativeInt = Field(
+        default=0,
+        description="Times the driver started overriding commands: watchdog stops, and the speed-and-separation "
+        "monitor's ok -> slowing/stopping transitions (one per intervention, however long it lasts)",
+    )
+    substeps: NonNegativeInt = Field(
+        default=0, description="Control substeps (10 ms, 100 Hz) the driver has executed (0: not counted)"
+    )
+    intervened_substeps: NonNegativeInt = Field(
+        default=0,
+        description="Substeps in which the speed-and-separation monitor changed the commanded velocity (slowed, "
+        "stopped or ramping back); intervened_substeps / substeps is the share of time it intervened",
+    )
+
+    @model_validator(mode="after")
+    def _intervened_within_substeps(self) -> SafetyStatus:
+        if self.intervened_substeps > self.substeps:
+            raise FieldValueError(
+                "intervened_substeps", f"{self.intervened_substeps} exceeds substeps {self.substeps}"
+            )
+        return self

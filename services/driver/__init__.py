@@ -17,6 +17,9 @@ Speed-and-separation monitoring (:mod:`services.driver.safety_monitor`, ISO/TS 1
 ``--no-safety-monitor``) checks each executed velocity against the protective separation distance to
 the humans of the latest ``humans/tracks`` and ``humans/detections`` and slows (``slowing``) or stops
 (``stopping`` -> ``stopped``) a command's approach to a human that is too close; motion away from the
-humans always passes. Its interventions are reported on ``safety/status`` too.
+humans always passes. The human's speed in it is the tracked speed toward each robot part (plus a
+covariance bound) for a confirmed, fresh track, else ISO 13855's 1.6 m/s. Its interventions are
+reported on ``safety/status`` too, with the substeps in which it changed the command
+(``intervened_substeps`` of ``substeps``: the share of time it intervened).
 The last word on safety sits here, not in the solver.
 """

@@ -7,9 +7,15 @@ picks the velocity (the command's reference, or a controlled stop), the optional
 latest human data) may slow or stop a command's approach to a human, the backend is asked for the
 result and, if simulated, integrates. The reported ``SafetyStatus`` is the supervisor's while it
 overrides the command (watchdog), else the monitor's (``ok``/``slowing``/``stopping``/``stopped``);
-``interventions`` counts both; ``RobotState.mode`` follows the supervisor only (a command held back by
-the monitor is still being executed). Substeps are whole milliseconds (so the plant's discrete
-dynamics are built for at most ten step lengths); a sub-millisecond rest is carried to the next tick.
+``interventions`` counts both (watchdog stops, and the monitor's ``ok`` → ``slowing``/``stopping``
+transitions); ``substeps`` counts every substep executed and ``intervened_substeps`` those in which the
+monitor changed the velocity the supervisor handed it, so ``intervened_substeps / substeps`` is the
+share of time the monitor changed the command (:attr:`Driver.monitor_share`). ``RobotState.mode``
+follows the supervisor only (a command held back by the monitor is still being executed). With a
+monitor, the watchdog's stop is the per-chain synchronized stop the monitor's separation distance
+assumes (:func:`~services.driver.supervisor.chain_brake_step`). Substeps are whole milliseconds (so
+the plant's discrete dynamics are built for at most ten step lengths); a sub-millisecond rest is
+carried to the next tick.
 In lockstep one tick is one control period of 0.1 s: ten 10 ms substeps.
 """
 
@@ -53,12 +59,14 @@ class Driver:
         self.backend = backend
         self.monitor = monitor
         self.check = CommandCheck(robot.name, robot.nv, watchdog_s, max_future_s)
-        self.supervisor = SafetySupervisor(robot.v_min, robot.v_max, robot.u_min, robot.u_max, watchdog_s)
+        self.supervisor = SafetySupervisor(robot.v_min, robot.v_max, robot.u_min, robot.u_max, watchdog_s,
+                                           n_base=monitor.n_base if monitor is not None else None)  # fmt: skip
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
         self.t_ns: int | None = None  # time the backend has been advanced to
         self.last_velocity = np.zeros(robot.nv)
         self.fault: str | None = None
+        self.substeps = 0  # substeps executed (each at most SUBSTEP_NS)
         self._lock = threading.Lock()
         self._last_safety_key: tuple | None = None
         self._last_read = (np.asarray(robot.home_q, dtype=float), np.zeros(robot.nv))
@@ -85,6 +93,16 @@ class Driver:
             self.supervisor.accept(command)
             self.accepted += 1
             return command
+
+    @property
+    def intervened_substeps(self) -> int:
+        """Substeps in which the safety monitor changed the command's velocity (0 without a monitor)."""
+        return self.monitor.intervened_substeps if self.monitor is not None else 0
+
+    @property
+    def monitor_share(self) -> float:
+        """``intervened_substeps / substeps``: the share of time the monitor changed the command (0 before any)."""
+        return self.intervened_substeps / self.substeps if self.substeps else 0.0
 
     # ------------------------------------------------------------------ human data (safety monitor)
     def on_tracks(self, msg: HumanTracks) -> None:
@@ -130,6 +148,7 @@ class Driver:
     def _substep(self, h_ns: int) -> None:
         h = h_ns / NS_PER_S
         t_end = self.t_ns + h_ns
+        self.substeps += 1
         try:
             q, measured = self.backend.read_state()
             was = self.supervisor.state
@@ -196,6 +215,8 @@ class Driver:
             reason=reason[:4096],
             last_command_age_s=sup.command_age_s(t_ns),
             interventions=interventions,
+            substeps=self.substeps,
+            intervened_substeps=self.intervened_substeps,
         )
         key = (safety_state, self.fault)  # not the reason: its text carries the command's age and distances
         changed = key != self._last_safety_key

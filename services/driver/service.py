@@ -38,6 +38,7 @@ MONITOR_OPTIONS = {
     "safety_sigmas": "uncertainty_sigmas",
     "safety_human_radius_m": "human_radius_m",
     "safety_stale_s": "stale_s",
+    "safety_track_fresh_s": "track_fresh_s",
 }
 
 
@@ -287,7 +288,7 @@ def add_monitor_options(parser: argparse.ArgumentParser) -> None:
         "to a human closer than the protective separation distance; see services/driver/safety_monitor.py")
     mon.add_argument("--no-safety-monitor", action="store_true", help="do not monitor humans (on by default)")
     specs = [
-        ("safety_human_speed", "m/s", "least human speed v_h (ISO 13855 walking speed)"),
+        ("safety_human_speed", "m/s", "human speed v_h where it is not monitored (ISO 13855 walking speed)"),
         ("safety_reaction_s", "s", "reaction time T_r, besides the age of the human data"),
         ("safety_intrusion_m", "m", "intrusion distance C"),
         ("safety_robot_uncertainty_m", "m", "robot position uncertainty Z_r"),
@@ -295,6 +296,8 @@ def add_monitor_options(parser: argparse.ArgumentParser) -> None:
         ("safety_sigmas", "", "uncertainty multiplier k for Z_d (k sigma)"),
         ("safety_human_radius_m", "m", "cylinder radius of a raw detection"),
         ("safety_stale_s", "s", "a track unseen this long is dismissed if fresh detections show nobody there"),
+        ("safety_track_fresh_s", "s", "a confirmed track's velocity is the monitored v_h (its directed speed) "
+         "while its last detection is at most this old"),
     ]
     for opt, unit, text in specs:
         default = getattr(d, MONITOR_OPTIONS[opt])

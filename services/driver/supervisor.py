@@ -12,6 +12,15 @@ Every control substep the supervisor decides the velocity the robot is asked for
   its line);
 - ``stopped``: at rest after a stop (or before the first command).
 
+With the speed-and-separation monitor on, the driver builds the supervisor with ``n_base`` and the
+stop is synchronized **per chain** instead (:func:`chain_brake_step`): the base's pseudo-velocities
+brake together at the base's own deceleration limits (the base still keeps its line or arc and is at
+rest after ``T_base = max_{k in base} |ν_k| / a_k``), the arm's joint rates brake together and reach
+zero at ``T_robot = max_k |ν_k| / a_k`` over all axes (never before the base, which carries the arm).
+That is the stop the monitor's protective separation distance assumes for each body part (see
+:mod:`services.driver.safety_monitor`); when the base is the slowest axis it is the synchronized
+stop above.
+
 A fresh, valid command brings the state back to ``ok``. ``interventions`` counts the stops.
 """
 
@@ -47,10 +56,25 @@ def brake_step(nu: np.ndarray, h: float, u_min: np.ndarray, u_max: np.ndarray) -
     return nu * (1.0 - h / time_to_rest)
 
 
+def chain_brake_step(nu: np.ndarray, h: float, u_min: np.ndarray, u_max: np.ndarray, n_base: int) -> np.ndarray:
+    """The velocity ``h`` seconds into a per-chain synchronized stop from ``nu``: the first ``n_base``
+    axes (the base) reach zero together at ``T_base``, the others (the arm) together at ``T_robot``,
+    the stopping time of all axes (see the module docstring); each axis within its limit."""
+    nu = np.asarray(nu, dtype=float)
+    decel = np.where(nu > 0, -np.asarray(u_min, dtype=float), np.asarray(u_max, dtype=float))
+    times = np.abs(nu) / decel
+    t_base = float(np.max(times[:n_base])) if n_base else 0.0
+    t_robot = float(np.max(times)) if nu.size else 0.0
+    out = np.empty_like(nu)
+    for chain, t_stop in ((slice(0, n_base), t_base), (slice(n_base, nu.size), t_robot)):
+        out[chain] = 0.0 if t_stop <= h else nu[chain] * (1.0 - h / t_stop)
+    return out
+
+
 class SafetySupervisor:
     """Watchdog and controlled stop for one robot (see the module docstring)."""
 
-    def __init__(self, v_min, v_max, u_min, u_max, watchdog_s: float) -> None:
+    def __init__(self, v_min, v_max, u_min, u_max, watchdog_s: float, n_base: int | None = None) -> None:
         self.v_min = np.asarray(v_min, dtype=float)
         self.v_max = np.asarray(v_max, dtype=float)
         self.u_min = np.asarray(u_min, dtype=float)
@@ -58,6 +82,7 @@ class SafetySupervisor:
         if np.any(self.u_min >= 0) or np.any(self.u_max <= 0):
             raise ValueError("acceleration limits must satisfy u_min < 0 < u_max on every axis")
         self.watchdog_ns = int(watchdog_s * NS_PER_S)
+        self.n_base = n_base  # None: the all-axes synchronized stop; else the per-chain one
         self.command: AcceptedCommand | None = None
         self.state = "stopped"
         self.reason = "no command received yet"
@@ -101,7 +126,10 @@ class SafetySupervisor:
             self.interventions += 1
             self.state = "stopping"
         self.reason = why
-        velocity = brake_step(last_velocity, h, self.u_min, self.u_max)
+        if self.n_base is None:
+            velocity = brake_step(last_velocity, h, self.u_min, self.u_max)
+        else:
+            velocity = chain_brake_step(last_velocity, h, self.u_min, self.u_max, self.n_base)
         self.state = "stopping"
         self.settle(velocity, measured_velocity)
         return Decision(velocity, self.state, self.reason)
