@@ -3,7 +3,8 @@
 Lockstep: the world advances exactly one control period per answered tick, publishes the configured
 number of mocap frames per period (the last stamped t_k), and the same seed gives the same frames.
 Without answers it advances after the grace period and reports itself degraded. Real time: it runs
-for the requested simulated duration at the configured rates and exits cleanly.
+for the requested simulated duration at the configured rates and exits cleanly; its publications are
+best effort there, so those tests check what arrived, never that all (or the last) of it did.
 """
 
 from __future__ import annotations
@@ -179,6 +180,28 @@ def test_unanswered_lockstep_world_advances_after_the_grace_period_degraded(rout
         node.close()
 
 
+def realtime_end(world: subprocess.Popen) -> str:
+    """The world's own account of where a real-time run ended (its log line, written before it exits)."""
+    text = world.log.read_text()  # type: ignore[attr-defined]
+    lines = [line for line in text.splitlines() if "world stopped at" in line]
+    assert len(lines) == 1, text
+    return lines[0]
+
+
+def assert_on_the_realtime_grid(ticks: list[tuple[int, int]], stamps: list[int], truth: list[WorldGroundTruth]) -> None:
+    """What arrived of a 1 s real-time run lies on its rates' grids, in order, and nothing lies past its end.
+
+    Real time publishes best effort (congestion control DROP: a lagging receiver loses data, the world never
+    stalls for it), so on a loaded machine any tick or frame may be missing - the last ones included. Only
+    what did arrive is checked; that the run reached its duration is the world's own report.
+    """
+    steps = [s for s, _ in ticks]
+    assert steps == sorted(set(steps)) and 0 <= steps[0] and steps[-1] <= 100, steps
+    assert all(t == s * 10_000_000 for s, t in ticks)  # one clock per 10 ms physics step
+    assert all(s % 20_000_000 == 0 and 0 <= s <= 1_000_000_000 for s in stamps)  # 50 Hz frames
+    assert all(t.sim_time_ns % PERIOD_NS == 0 and t.sim_time_ns <= 1_000_000_000 for t in truth)  # 10 Hz truth
+
+
 def test_realtime_world_runs_its_duration_at_the_configured_rates(router_process, client_config, spawn, scene):
     _, endpoint = router_process()
     node = Node(client_config("realtime_test", endpoint), handle_signals=False)
@@ -187,17 +210,15 @@ def test_realtime_world_runs_its_duration_at_the_configured_rates(router_process
         time.sleep(0.3)
         world = spawn("services.world", "--scene", str(scene), "--realtime", "--rate", "4", "--duration-s", "1.0",
                       "--robot-id", "wr", "--connect", endpoint)  # fmt: skip
-        assert world.wait(30) == 0
-        assert wait_for(lambda: len(recorder.frames["wr"]) >= 40, 5)
-        time.sleep(0.2)
+        assert world.wait(60) == 0
+        # 100 physics steps of 10 ms: the requested 1.0 s of simulated time, exactly
+        assert "world stopped at step 100, t = 1.00 s (0 degraded step(s))" in realtime_end(world)
+        # some of its 101 ticks and 51 frames arrive (which ones depends on the load)
+        assert wait_for(lambda: recorder.ticks["wr"] and recorder.frames["wr"], 30)
         with recorder.lock:
             ticks, stamps = list(recorder.ticks["wr"]), sorted(recorder.frames["wr"])
-        assert ticks[-1] == (100, 1_000_000_000)  # one clock per 10 ms physics step
-        assert all(t == s * 10_000_000 for s, t in ticks)
-        # 50 Hz frames (a few of the first may be lost while the subscription propagates)
-        assert stamps[-1] == 1_000_000_000 and len(stamps) >= 45
-        assert all(s % 20_000_000 == 0 for s in stamps)
-        assert not any(t.sim_time_ns % PERIOD_NS for t in recorder.truth["wr"])
+            truth = list(recorder.truth["wr"])
+        assert_on_the_realtime_grid(ticks, stamps, truth)
     finally:
         node.close()
 
@@ -224,11 +245,16 @@ def test_realtime_world_holds_t0_until_the_start_after_services_report_running(r
             assert recorder.ticks["ws"] == [(0, 0)]
         controller.set_state("running")
         controller.publish_heartbeat()
-        assert world.wait(30) == 0
-        with recorder.lock:
-            ticks = list(recorder.ticks["ws"])
-        assert ticks[-1] == (100, 1_000_000_000) and len(ticks) > 50
+        assert world.wait(60) == 0
         assert "starting: controller running" in world.log.read_text()  # type: ignore[attr-defined]
+        assert "world stopped at step 100, t = 1.00 s" in realtime_end(world)
+        # time advanced once released: ticks past t = 0 arrived (best effort: not necessarily all of them)
+        assert wait_for(lambda: recorder.ticks["ws"][-1][0] > 0, 30), recorder.ticks["ws"]
+        with recorder.lock:
+            ticks, stamps = list(recorder.ticks["ws"]), sorted(recorder.frames["ws"])
+            truth = list(recorder.truth["ws"])
+        assert ticks[0] == (0, 0)
+        assert_on_the_realtime_grid(ticks, stamps, truth)
     finally:
         if controller is not None:
             controller.close()
