@@ -258,29 +258,18 @@ def kkt_stages_study(robot, n_humans: int, N: int, stages: list[int], seeds: lis
     states (open loop, its own warm starts). Per K: step time (median / p95), the predicted human positions'
     deviation from the full block's over the horizon (mean and max, m; present humans, steps where both
     solved), and the first-stage human velocity's deviation from the exact ORCA QP (max, m/s)."""
-    from sm2ith.formulation import default_human_params, robot_footprint
-    from sm2ith.humans import orca_rollout
+    from sm2ith.formulation import exact_first_reaction
 
     base = ControllerConfig(robot=robot.name, max_humans=max(n_humans, 1), max_obstacles=0, N=N, backend=backend,
                             step_budget=REALTIME_STEP_BUDGET_S)  # fmt: skip
-    params = default_human_params(base)
-    centre, radius = robot_footprint(robot)
     acc = {k: {"ms": [], "dev": [], "dev_max": [], "v0_err": []} for k in ["full", *map(str, stages)]}
-
-    def footprint(state):
-        q, nu = np.asarray(state.q, float), np.asarray(state.nu, float)
-        c, s_ = np.cos(q[2]), np.sin(q[2])
-        off = np.array([c * centre[0] - s_ * centre[1], s_ * centre[0] + c * centre[1]])
-        qdot = np.asarray(robot.G(q)).reshape(robot.nq, robot.nv) @ nu
-        return q[:2] + off, qdot[:2] + qdot[2] * np.array([-off[1], off[0]])
 
     def record(state, humans, out, shadows):
         if not humans:
             return
-        pos, vel = footprint(state)
         # the plan lists the humans nearest first (as the controller selects them)
         humans = sorted(humans, key=lambda h: float(np.linalg.norm(np.asarray(h.position, float) - state.q[:2])))
-        exact = orca_rollout(humans, [], params, 1, pos.reshape(2, 1), vel.reshape(2, 1), radius).velocities[:, :, 0]
+        exact = exact_first_reaction(robot, base, state.q, state.nu, humans)
         for key, o in [("full", out), *shadows.items()]:
             a = acc[key]
             a["ms"].append(o.stats.total_ms)

@@ -124,6 +124,11 @@ class Plan(Message):
     q_trajectory: BoundedList[JointVector] = Field(description="Configuration per stage")
     human_trajectories: BoundedList[HumanTrajectory]
     stats: SolverStats
+    options: BoundedList[Name] = Field(
+        default_factory=list,
+        description="What this controller adds to or changes in the paper's method, by name (e.g. 'detour', "
+                    "'cv_guard=6', 'orca_robot=base'); empty: the paper's formulation as specified",
+    )
 
     @model_validator(mode="after")
     def _lengths_match_horizon(self) -> Plan:

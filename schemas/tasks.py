@@ -10,6 +10,7 @@ from typing import Annotated, ClassVar, Literal, Union
 from pydantic import Field, model_validator
 
 from schemas.base import (
+    NonNegativeFloat,
     MAX_DOF,
     FieldValueError,
     JointVector,
@@ -24,8 +25,11 @@ from schemas.base import (
 
 TaskFrame = Literal["world", "base"]
 
-#: Default tracking tolerance (per axis), as in the HTMPC reference (~0.01).
-DEFAULT_TOLERANCE = 0.01
+#: Default slack of the lexicographic constraint (2c), m per axis and stage: 0, the hard constraint of HTMPC's SQP
+#: version (its acados version relaxes it by ~0.01, which lets a lower level park the higher task's error anywhere
+#: in the band: a banner EE settled 1.8 mm off with nobody around at 0.001, 16 mm at 0.01). At 0 the top task
+#: settles within 0.3 mm of the weighted sum's with no conflict (tests/sm2ith/test_core_lexicographic.py).
+DEFAULT_TOLERANCE = 0.0
 
 
 class _TaskBase(WireModel):
@@ -33,8 +37,10 @@ class _TaskBase(WireModel):
 
     name: Name = Field(default="", description="Label for logs and mission events (default: the kind)")
     weight: PositiveFloat = Field(default=1.0, description="Cost weight")
-    tolerance: PositiveFloat = Field(
-        default=DEFAULT_TOLERANCE, description="Slack of the lexicographic constraint that freezes this level"
+    tolerance: NonNegativeFloat = Field(
+        default=DEFAULT_TOLERANCE,
+        description="Per-axis slack of the lexicographic constraint (2c) that freezes this level once solved, m "
+                    "(0: the hard constraint |e| <= |e*|, up to the solver's feasibility tolerance)",
     )
 
     @property

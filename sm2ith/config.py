@@ -24,17 +24,21 @@ class SafetyConfig:
     """DT-CBF decay rate: h(x_{k+1}) >= (1 - gamma) h(x_k); 0 < gamma <= 1 (1: plain distance constraint)."""
     human_radius: float = 0.3
     """Radius of the cylinder that stands for a human, m."""
-    human_margin: float = 0.05
-    """Clearance kept beyond each human's cylinder by the DT-CBF, m (absorbs prediction error)."""
+    human_margin: float = 0.1
+    """Clearance kept beyond each human's cylinder by the DT-CBF, m: what the method needs to absorb the error
+    of the measured position it plans from — the tracker's 99 % position bound, k σ = 3.03 x 0.03 m = 0.09 m
+    (its gate and measurement noise), rounded up. (The driver's separation monitor keeps its own distances; the
+    plan is not inflated to them, so that the plan is the paper's and the monitor's share of the run shows.)"""
     human_height: float | None = None
     """Height of the human cylinder, m (None: infinitely tall, only the planar distance counts)."""
-    reaction_steps: int | None = None
-    """Interactive methods only: for the first ``reaction_steps`` stages the plan must also satisfy the
-    DT-CBF against every human carrying on at its measured velocity (a human may not react), so executed
-    steps stay safe even when a human does not yield as the interactive (ORCA) model predicts; the
-    interactive prediction alone shapes the rest of the horizon. None (default): the robot's stopping
-    time in stages plus one (base speed limit / base acceleration limit), which keeps this guard
-    recursively feasible; 0: off; >= N: the whole horizon (then never bolder than CVMM)."""
+    reaction_steps: int | None = 0
+    """The constant-velocity guard (not in the paper; a named option, off by default: ``--cv-guard``). Interactive
+    methods only: for the first ``reaction_steps`` stages the plan must also satisfy the DT-CBF against every
+    human carrying on at its measured velocity (as if the human did not react), so executed steps stay safe
+    even when a human does not yield as the interactive (ORCA) model predicts. It makes SM2ITH's feasible set a
+    subset of CVMM's over those stages. 0 (default): off, the paper's formulation; None: the robot's stopping
+    time in stages plus one (base speed limit / base acceleration limit: 6 of 10 stages on the Ridgeback, 10
+    on the Stretch 3); >= N: the whole horizon (then never bolder than CVMM)."""
     obstacle_margin: float = 0.0
     """Extra clearance added to static obstacles' radii, m."""
     self_collision_margin: float = 0.0
@@ -150,8 +154,10 @@ class ControllerConfig:
     dt: float = 0.1
     max_humans: int = 3
     max_obstacles: int = 2
-    lex_tolerance: float = 0.01
-    """Per-axis, per-stage relaxation of the lexicographic constraint (2c)."""
+    lex_tolerance: float = 0.0
+    """Per-axis, per-stage relaxation of the lexicographic constraint (2c), m, for tasks that give none (the wire's
+    tasks always give one: ``schemas.tasks.DEFAULT_TOLERANCE``). 0: the hard constraint |e| <= |e*| of HTMPC's SQP
+    version, held to the solver's feasibility tolerance."""
     weighted_weights: tuple[float, ...] = (10.0, 1.0)
     """Level weights of the `weighted` method (highest priority first; the last one repeats)."""
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -174,6 +180,12 @@ class ControllerConfig:
     continuation). None (default) or >= N: the whole horizon, as in the paper. Fewer stages make the problem
     smaller (the human block is most of its variables); the cost in prediction quality is measured by
     ``python -m bench.solver --kkt-stages`` (human positions against the full block's over the horizon)."""
+    orca_arm_discs: int = 3
+    """Interactive methods: the humans' ORCA model (eq. 4) sees the robot as its base disc plus up to this many
+    discs covering the arm's planar extent (:mod:`sm2ith.footprint`, from the DT-CBF's spheres), so that no plan
+    relies on a person avoiding a part of the robot the model does not contain; each person's problem avoids
+    the disc nearest to that person at the step's start (overlapping discs all at once made the smoothed KKT
+    system ill-conditioned: IPOPT diverged). 0: the base disc only (SICNav's robot; the paper does not say)."""
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     detour: DetourConfig = field(default_factory=DetourConfig)
     """Going around people who stand still (and static obstacles) in the base task's way (``sm2ith.detour``)."""
@@ -209,12 +221,28 @@ class ControllerConfig:
         _check(self.max_plan_reuse >= 0, "max_plan_reuse", self.max_plan_reuse, "must be >= 0")
         _check(self.human_kkt_stages is None or (isinstance(self.human_kkt_stages, int) and self.human_kkt_stages >= 1),
                "human_kkt_stages", self.human_kkt_stages, "must be None or an integer >= 1")
+        _check(isinstance(self.orca_arm_discs, int) and self.orca_arm_discs >= 0, "orca_arm_discs",
+               self.orca_arm_discs, "must be an integer >= 0")
         _check(self.human_warm_start in ("rollout", "shift"), "human_warm_start", self.human_warm_start,
                "must be 'rollout' or 'shift'")
 
     def replace(self, **changes: Any) -> ControllerConfig:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
+
+    def method_options(self) -> tuple[str, ...]:
+        """What this configuration adds to or changes in the paper's method, by name (reported in every plan and
+        in the run summary): empty for the paper's formulation."""
+        out = []
+        if self.method in ("sm2ith", "weighted") and self.safety.reaction_steps != 0:
+            out.append(f"cv_guard={'auto' if self.safety.reaction_steps is None else self.safety.reaction_steps}")
+        if self.method in ("sm2ith", "weighted") and self.orca_arm_discs == 0:
+            out.append("orca_robot=base")
+        if self.method in ("sm2ith", "weighted") and self.kkt_stages() < self.N:
+            out.append(f"kkt_stages={self.kkt_stages()}")
+        if self.detour.enabled:
+            out.append("detour")
+        return tuple(out)
 
     def kkt_stages(self) -> int:
         """Stages carrying the humans' ORCA-KKT block (``human_kkt_stages`` clipped to the horizon)."""

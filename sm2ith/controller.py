@@ -22,7 +22,7 @@ import numpy as np
 from sm2ith.backends import SolverBackend, get_backend
 from sm2ith.config import ControllerConfig
 from sm2ith.detour import Detour, blockers_from, plan_detour
-from sm2ith.formulation import HUMAN_PREFIX, OBSTACLES_PARAM, footprint_motion, robot_footprint
+from sm2ith.formulation import HUMAN_PREFIX, OBSTACLES_PARAM, orca_footprint, robot_footprint
 from sm2ith.htmpc import Hierarchy, HierarchyResult, LevelOutcome, WarmStart, get_hierarchy
 from sm2ith.nlp import Block, Nlp
 from sm2ith.state import Command, ControllerOutput, LevelStats, Plan, RobotStateInput, StepStats
@@ -86,7 +86,7 @@ class Controller:
         self._traj = TrajectoryTools(r, c)
         self._ee_traj = r.ee_position.map(c.N + 1)
         self._base_traj = r.base_pose.map(c.N + 1)
-        self._footprint = _footprint_function(r).map(c.N + 1)
+        self._footprint = _footprint_function(r, c)
         self._footprint_radius = robot_footprint(r)[1]
         self._memory: _Memory | None = None
         self._reuse = 0
@@ -154,7 +154,7 @@ class Controller:
         """Parameters, bounds and warm start for ``hier``, then its level sequence; level stats appended."""
         r, x0 = self.robot, state.x
         first = hier.first
-        human_values = self._human_parameter_values(first, humans, obst, cfg.method)
+        human_values = self._human_parameter_values(first, humans, obst, cfg.method, x0)
         common = {"x0": x0, **self._obstacle_values(humans, obst), **human_values}
         task_values = [(t.references(r, state, cfg.N, cfg.dt), t.weights(r)) for t in tasks]
         tolerances = [cfg.lex_tolerance if t.lex_tolerance is None else float(t.lex_tolerance) for t in tasks]
@@ -205,14 +205,31 @@ class Controller:
             obst = obst[np.argsort(clearance)]
         return humans[: self.config.max_humans], obst[: self.config.max_obstacles]
 
-    def _human_parameter_values(self, level, humans: list, obst: np.ndarray, method: str) -> dict[str, np.ndarray]:
+    def _human_parameter_values(self, level, humans: list, obst: np.ndarray, method: str,
+                                x0: np.ndarray) -> dict[str, np.ndarray]:
         block = level.humans
         if block is None:
             return {}
         obstacles = [tuple(row) for row in obst]
         if method in ("cvmm", "react"):
             return dict(block.parameter_values(humans, obstacles, mode=method))
-        return dict(block.parameter_values(humans, obstacles))
+        values = dict(block.parameter_values(humans, obstacles))
+        name = block.names.get("robot_on")
+        if name is not None and len(block.robot_radii) > 1:
+            values[name] = self._nearest_discs(block, values, x0)
+        return values
+
+    def _nearest_discs(self, block, values: dict[str, np.ndarray], x0: np.ndarray) -> np.ndarray:
+        """R×H: each human's ORCA problem avoids the one robot disc nearest to it now (base or arm).
+
+        Several overlapping discs give a person nearly parallel half-planes, which makes the smoothed KKT
+        system ill-conditioned (IPOPT's first step from a feasible warm start measured 2.5e3 long, then
+        100 iterations without converging); the nearest part is the one a person steps around."""
+        centres = np.asarray(self._footprint(np.tile(x0[:, None], (1, self.config.N + 1)))[0])[:, 0].reshape(-1, 2)
+        p0 = np.asarray(values[block.names["p0"]], dtype=float).reshape(2, -1).T
+        mask = np.zeros((len(block.robot_radii), p0.shape[0]))
+        mask[orca_footprint(self.robot, self.config).nearest(centres, p0), np.arange(p0.shape[0])] = 1.0
+        return mask
 
     def _obstacle_values(self, humans: list, obst: np.ndarray) -> dict[str, np.ndarray]:
         H, O = self.config.max_humans, self.config.max_obstacles
@@ -267,7 +284,7 @@ class Controller:
         rollout = c.human_warm_start == "rollout" and not restores
         cold = (not reuse and not restores) or rollout
         if block is not None and cold and hasattr(block, "warm_start"):
-            pos, vel = (np.asarray(v) for v in self._footprint(xs[: self.robot.nq], xs[self.robot.nq:]))
+            pos, vel = (np.asarray(v) for v in self._footprint(xs))
             guesses = block.warm_start(human_values, pos, vel[:, :-1])
             w = nlp.pack_variables({k: v for k, v in guesses.items() if k in nlp.variables}, base=w)
         w = np.clip(w, lbw, ubw)
@@ -362,8 +379,10 @@ class Controller:
         return self._make_plan(X, u, pred, zeros_v, h, len(humans), obst.shape[0]), "braking"
 
 
-def _footprint_function(robot) -> ca.Function:
-    """(q, nu) -> (footprint centre xy, its planar velocity), as the human block sees the robot."""
-    q, nu = ca.SX.sym("q", robot.nq), ca.SX.sym("nu", robot.nv)
-    pos, vel = footprint_motion(robot, q, nu, robot_footprint(robot)[0])
-    return ca.Function("footprint", [q, nu], [pos, vel])
+def _footprint_function(robot, config: ControllerConfig) -> ca.Function:
+    """States nx x (N+1) -> (the footprint discs' centres 2R x (N+1), planar velocities 2R x (N+1)), as the
+    human block sees the robot (the arm discs placed by the first column's configuration)."""
+    X = ca.SX.sym("X", robot.nx, config.N + 1)
+    fp = orca_footprint(robot, config)
+    motion = [fp.motion(robot, X[: robot.nq, k], X[robot.nq:, k], X[: robot.nq, 0]) for k in range(config.N + 1)]
+    return ca.Function("footprint", [X], [ca.horzcat(*[m[0] for m in motion]), ca.horzcat(*[m[1] for m in motion])])

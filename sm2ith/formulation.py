@@ -14,8 +14,9 @@ With ``config.human_kkt_stages = K < N`` the ORCA-KKT block covers stages 0..K-1
 carry on at their last ORCA velocity (constant-velocity continuation), positions being expressions, not
 variables, after stage K.
 
-The humans see the robot as a disc (:func:`robot_footprint`) about the footprint centre, moving with
-the planned base motion. The DT-CBF takes every robot sphere against every human cylinder (radius +
+The humans see the whole robot (:func:`orca_footprint`, :mod:`sm2ith.footprint`): its base disc and up to
+``config.orca_arm_discs`` discs covering the arm's planar extent, derived from the DT-CBF's spheres, each
+moving with the planned whole-body motion (0 arm discs: the base disc alone, SICNav's robot). The DT-CBF takes every robot sphere against every human cylinder (radius +
 ``human_margin``, optional height) and every static obstacle; ``h`` uses a smooth lower bound of the
 distance.
 
@@ -33,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from sm2ith.config import ControllerConfig
+from sm2ith.footprint import RobotFootprint, base_disc, robot_footprint_discs
 from sm2ith.nlp import Nlp, NlpBuilder
 from sm2ith.safety import barrier_function
 from sm2ith.tasks import Task, effort_cost, task_cost
@@ -49,7 +51,8 @@ class StageFunctions:
     rollout: ca.Function
     """(x0, u nu x N) -> X nx x (N+1): the dynamics (5b) rolled out (column 0 = x0)."""
     base_motion: ca.Function
-    """X -> (xy 2 x (N+1), vel 2 x N): footprint centre position and planar velocity per stage."""
+    """X -> (xy 2R x (N+1), vel 2R x N): the centres and planar velocities of the robot's R footprint discs
+    (:mod:`sm2ith.footprint`) per stage, as the humans' ORCA model sees them."""
 
 
 @dataclass
@@ -84,24 +87,29 @@ class LevelFormulation:
 
 
 def robot_footprint(robot) -> tuple[np.ndarray, float]:
-    """Disc (centre in the base frame, radius) holding every base sphere: the robot as the humans see it."""
-    q = np.asarray(robot.home_q, dtype=float).copy()
-    q[:3] = 0.0
-    centers = np.asarray(robot.sphere_centers(q))[:2, : robot.n_base_spheres]
-    radii = np.asarray(robot.sphere_radii, dtype=float)[: robot.n_base_spheres]
-    centre = 0.5 * (centers.min(axis=1) + centers.max(axis=1))
-    radius = float(np.max(np.hypot(centers[0] - centre[0], centers[1] - centre[1]) + radii))
-    return centre, radius
+    """Disc (centre in the base frame, radius) holding every base sphere (:func:`sm2ith.footprint.base_disc`)."""
+    return base_disc(robot)
 
 
-def footprint_motion(robot, q: ca.SX, nu: ca.SX, centre: np.ndarray) -> tuple[ca.SX, ca.SX]:
-    """World position and planar velocity of the footprint centre (offset ``centre`` in the base frame)."""
-    pose = robot.base_pose(q)
-    c, s = ca.cos(pose[2]), ca.sin(pose[2])
-    off = ca.vertcat(c * centre[0] - s * centre[1], s * centre[0] + c * centre[1])
-    qdot = ca.mtimes(robot.G(q), nu)
-    vel = qdot[:2] + qdot[2] * ca.vertcat(-off[1], off[0])
-    return pose[:2] + off, vel
+def orca_footprint(robot, config: ControllerConfig) -> RobotFootprint:
+    """The robot as the humans' ORCA model sees it: the base disc and ``config.orca_arm_discs`` arm discs."""
+    return robot_footprint_discs(robot, config.orca_arm_discs)
+
+
+def exact_first_reaction(robot, config: ControllerConfig, q, nu, humans, obstacles=()) -> np.ndarray:
+    """H×2: each human's first-stage velocity as the exact ORCA QP gives it (Clarabel, no smoothing) against the
+    others' current states and the robot's footprint discs at ``(q, ν)``, each human avoiding the disc nearest
+    to it, as the ORCA-KKT block models them (humans in the given order)."""
+    from sm2ith.humans import orca_rollout
+
+    discs = orca_footprint(robot, config)
+    pos, vel = discs.at(robot, np.asarray(q, dtype=float), np.asarray(nu, dtype=float))
+    points = np.array([np.asarray(h.position, dtype=float) for h in humans]).reshape(-1, 2)
+    on = np.zeros((discs.n_discs, len(points)))
+    on[discs.nearest(pos, points), np.arange(len(points))] = 1.0
+    roll = orca_rollout(list(humans), list(obstacles), default_human_params(config), 1, pos.reshape(-1, 1),
+                        vel.reshape(-1, 1), discs.radii, on)
+    return roll.velocities[:, :, 0]
 
 
 def reaction_steps(robot, configured: int | None, N: int, dt: float) -> int:
@@ -168,8 +176,8 @@ def build_level(robot, config: ControllerConfig, tasks: Sequence[Task], level: i
 
     # --- humans: ORCA-KKT block (sm2ith, weighted) or fixed predictions (cvmm, react) ---------
     H, O = config.max_humans, config.max_obstacles
-    centre, radius = robot_footprint(robot)
-    motion = [footprint_motion(robot, Q[:, k], V[:, k], centre) for k in range(N + 1)]
+    footprint = orca_footprint(robot, config)
+    motion = [footprint.motion(robot, Q[:, k], V[:, k], Q[:, 0]) for k in range(N + 1)]
     base_xy = ca.horzcat(*[m[0] for m in motion])
     base_vel = ca.horzcat(*[m[1] for m in motion[:N]])
     humans = None
@@ -181,10 +189,10 @@ def build_level(robot, config: ControllerConfig, tasks: Sequence[Task], level: i
         params = default_human_params(config)
         if config.method in ("sm2ith", "weighted"):
             K = config.kkt_stages()
-            humans = hm.InteractiveHumans(b, K, H, O, radius, params, base_xy[:, :K + 1], base_vel[:, :K],
+            humans = hm.InteractiveHumans(b, K, H, O, footprint.radii, params, base_xy[:, :K + 1], base_vel[:, :K],
                                           prefix=HUMAN_PREFIX, obstacles_name=OBSTACLES_PARAM)
         else:
-            humans = hm.FixedHumans(b, N, H, O, radius, params, prefix=HUMAN_PREFIX,
+            humans = hm.FixedHumans(b, N, H, O, footprint.radii, params, prefix=HUMAN_PREFIX,
                                     obstacles_name=OBSTACLES_PARAM)
         human_pos = [ca.SX(p) for p in humans.positions]
         velocities = getattr(humans, "velocities", None)
@@ -266,7 +274,7 @@ def build_level(robot, config: ControllerConfig, tasks: Sequence[Task], level: i
     residual_fn = ca.Function("cost_residuals", [nlp.w, nlp.p], [ca.vertcat(*residuals)], ["w", "p"], ["r"])
     return LevelFormulation(nlp=nlp, level=level, tasks=tasks, humans=humans, plan_fn=plan_fn,
                             errors_fn=errors_fn, n_shared_constraints=n_shared, n_humans=H, n_obstacles=O,
-                            n_spheres=ns, cost_residuals=residual_fn, stages=_stage_functions(robot, N, dt, centre))
+                            n_spheres=ns, cost_residuals=residual_fn, stages=_stage_functions(robot, N, dt, footprint))
 
 
 def _constant_velocity_continuation(positions: list, velocities: list, N: int, dt: float) -> tuple[list, list]:
@@ -283,12 +291,12 @@ def _constant_velocity_continuation(positions: list, velocities: list, N: int, d
     return out_p, out_v
 
 
-def _stage_functions(robot, N: int, dt: float, centre: np.ndarray) -> StageFunctions:
+def _stage_functions(robot, N: int, dt: float, footprint: RobotFootprint) -> StageFunctions:
     """The explicit parts of the equalities, for backends that restore them stage by stage."""
     x0, us = ca.SX.sym("x0", robot.nx), ca.SX.sym("u", robot.nu, N)
     rollout = robot.dynamics(dt).mapaccum(N)(x0, us)
     X = ca.SX.sym("X", robot.nx, N + 1)
-    motion = [footprint_motion(robot, X[: robot.nq, k], X[robot.nq:, k], centre) for k in range(N + 1)]
+    motion = [footprint.motion(robot, X[: robot.nq, k], X[robot.nq:, k], X[: robot.nq, 0]) for k in range(N + 1)]
     return StageFunctions(
         rollout=ca.Function("rollout", [x0, us], [ca.horzcat(x0, rollout)], ["x0", "u"], ["X"]),
         base_motion=ca.Function("base_motion", [X], [ca.horzcat(*[m[0] for m in motion]),

@@ -26,11 +26,9 @@ vars:
   RATE: "1"              # real time: simulated seconds per wall second
   N: "10"                # controller horizon
   MAX_HUMANS: "2"        # people the controller plans with (nearest first)
-  HUMAN_MARGIN: "0.54"   # m the plan keeps beyond a person's cylinder: the driver's separation monitor stops
-                         # any approach closer than its standstill distance, 1.6 (0.1 + age) + 0.21 m = 0.37 m
-                         # with fresh data, 0.53 m for data one tick (0.1 s) old, as in lockstep; the
-                         # controller's own default. At 0.5 the plan ran along the CBF boundary inside that
-                         # distance and the monitor stopped every tangential step (a Stretch crept 0.4 m in 75 s)
+  HUMAN_MARGIN: "0.1"    # m the plan's DT-CBF keeps beyond a person's cylinder: the tracker's 99 % position bound
+                         # (the controller's default); the driver's separation monitor keeps its own distances
+  CV_GUARD: "0"          # the constant-velocity guard's stages (not in the paper; 0: off, auto: stopping time + 1)
   GRACE_S: "30"          # lockstep: wall seconds the world waits for an answer before advancing degraded
   STEPS: "0"             # stop the world after this many control periods (0: no limit)
   RUN_DIR: runs/latest   # the session folder (set by `make run`)
@@ -76,7 +74,7 @@ services:
   - name: controller
     module: services.controller
     args: [--scene, "${SCENE}", --method, "${METHOD}", --backend, "${BACKEND}", "--${MODE}", --N, "${N}",
-           --max-humans, "${MAX_HUMANS}", --human-margin, "${HUMAN_MARGIN}", --wait-for, "tracker,predictor,sequencer"]
+           --max-humans, "${MAX_HUMANS}", --human-margin, "${HUMAN_MARGIN}", --cv-guard, "${CV_GUARD}", --wait-for, "tracker,predictor,sequencer"]
     depends_on: [router]
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: sequencer

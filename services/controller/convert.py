@@ -210,7 +210,7 @@ def solver_stats(out: ControllerOutput, backend: str, step: int) -> SolverStats:
 
 
 def plan_message(out: ControllerOutput, stamp_ns: int, robot_name: str, method: str, track_ids: Sequence[int],
-                 backend: str, step: int) -> PlanMessage:  # fmt: skip
+                 backend: str, step: int, options: Sequence[str] = ()) -> PlanMessage:  # fmt: skip
     """The wire plan of a core step: robot base/EE/q per stage, the humans as the plan predicts them."""
     plan = out.plan
     horizon = plan.u.shape[0]
@@ -221,7 +221,7 @@ def plan_message(out: ControllerOutput, stamp_ns: int, robot_name: str, method: 
         ee_trajectory=_rows(plan.ee), q_trajectory=_rows(plan.q),
         human_trajectories=[HumanTrajectory(track_id=int(tid), trajectory=_rows(humans[j]))
                             for j, tid in enumerate(track_ids[: humans.shape[0]])],
-        stats=solver_stats(out, backend, step),
+        stats=solver_stats(out, backend, step), options=list(options),
     )  # fmt: skip
 
 

@@ -179,7 +179,7 @@ class Planner:
         self.counters.fallbacks[fallback] = self.counters.fallbacks.get(fallback, 0) + 1
         try:
             plan = plan_message(out, stamp_ns, self.robot.name, c.method, humans.track_ids, c.backend,
-                                self.counters.solved)  # fmt: skip
+                                self.counters.solved, c.method_options())  # fmt: skip
             command = command_message(out, stamp_ns, self.robot.name, f"{self.source_prefix}/pred:{source}", plan_seq)
         except ValueError as exc:  # a plan the wire refuses (should not happen): hold
             return self.hold(inputs.state, stamp_ns, f"plan not publishable: {exc}", source)

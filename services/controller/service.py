@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -16,14 +15,13 @@ from schemas import WorldClock
 from services.controller import __doc__ as CONTROLLER_DOC
 from services.controller.inputs import InputBook
 from services.controller.planner import DEFAULT_TRACKS_MAX_AGE_S, Planner, StepInputs, StepResult
-from services.driver.safety_monitor import SeparationParameters
 from services.driver.scene import SceneError, robot_section
 from services.runtime import Node, Topic, run_node, service_parser
 from services.runtime.cli import non_negative_float, non_negative_int, positive_float, positive_int
 from services.runtime.clock import NS_PER_S
 from services.runtime.pubsub import RateLimitedLog
 from sm2ith.backends import available_backends
-from sm2ith.config import METHODS, REALTIME_STEP_BUDGET_S, ControllerConfig, DetourConfig
+from sm2ith.config import METHODS, REALTIME_STEP_BUDGET_S, ControllerConfig, DetourConfig, SafetyConfig
 from sm2ith.humans import HumanModelParams
 
 SERVICE = "controller"
@@ -242,10 +240,11 @@ class ControllerService:
         self.node.run_forever()
 
 
-def default_human_margin(dt: float) -> float:
-    """The plan's clearance to people when none is given: the driver's speed-and-separation standstill
-    distance (its default parameters) for human data one control period old, rounded up to the cm."""
-    return math.ceil(SeparationParameters().standstill_distance(data_age_s=dt) * 100) / 100
+def cv_guard_stages(text: str) -> int | None:
+    """``--cv-guard``: a number of stages (0: off) or ``auto`` (None: the robot's stopping time + 1)."""
+    if text.strip().lower() == "auto":
+        return None
+    return non_negative_int(text)
 
 
 def controller_config(args: argparse.Namespace, robot_name: str) -> ControllerConfig:
@@ -253,8 +252,8 @@ def controller_config(args: argparse.Namespace, robot_name: str) -> ControllerCo
     time_limit = args.time_limit_s or (LOCKSTEP_TIME_LIMIT_S if args.lockstep else REALTIME_TIME_LIMIT_S)
     human_model = None if abs(args.dt - HumanModelParams().dt) < 1e-12 else HumanModelParams(dt=args.dt)
     defaults = ControllerConfig()
-    margin = default_human_margin(args.dt) if args.human_margin is None else args.human_margin
-    safety = replace(defaults.safety, human_margin=margin)
+    margin = defaults.safety.human_margin if args.human_margin is None else args.human_margin
+    safety = replace(defaults.safety, human_margin=margin, reaction_steps=args.cv_guard)
     return ControllerConfig(robot=robot_name, method=args.method, N=args.N, dt=args.dt, max_humans=args.max_humans,
                             max_obstacles=args.max_obstacles, backend=args.backend, time_limit=time_limit,
                             human_model=human_model, safety=safety, human_kkt_stages=args.kkt_stages,
@@ -287,6 +286,9 @@ def serve(node: Node, args: argparse.Namespace) -> int:
     node.log.info("controller for %s: method %s, backend %s, N %d x %.2f s, up to %d humans / %d obstacles, %s",
                   c.robot, c.method, c.backend, c.N, c.dt, c.max_humans, c.max_obstacles,
                   "lockstep" if args.lockstep else f"real time at {args.rate_hz:g} Hz")  # fmt: skip
+    options = c.method_options()
+    node.log.info("%s as the paper states it%s", c.method,
+                  f", plus (not in the paper): {', '.join(options)}" if options else "")
     node.set_state("starting", "building solvers")
     service.prepare()
     if node.stopped:
@@ -329,9 +331,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--max-humans", type=non_negative_int, default=3, help="humans planned with, nearest first (3)")
     c.add_argument("--max-obstacles", type=non_negative_int, default=2, help="static obstacles planned with (2)")
     c.add_argument("--human-margin", type=non_negative_float, default=None,
-                   help="clearance the plan keeps beyond each person's cylinder, m (default: the driver's "
-                        "separation monitor's standstill distance for data one --dt old, 0.54 m at 0.1 s: the "
-                        "monitor stops any approach closer than that, so a smaller margin plans into its stops)")
+                   help="clearance the plan's DT-CBF keeps beyond each person's cylinder, m (default "
+                        f"{SafetyConfig().human_margin:g}: the tracker's 99 %% position bound; the driver's separation "
+                        "monitor keeps its own, larger distances for people it cannot monitor)")
+    c.add_argument("--cv-guard", type=cv_guard_stages, default=0, metavar="STAGES",
+                   help="not in the paper, off by default: the interactive methods' plan must also keep the DT-CBF "
+                        "against every person carrying on at constant velocity on the first STAGES stages (as if "
+                        "they did not react; 'auto': the robot's stopping time + 1 stage). Reported in the plan's "
+                        "options and the start-up log")
     c.add_argument("--time-limit-s", type=positive_float, default=None,
                    help=f"solver wall-time budget per level, s (default: {REALTIME_TIME_LIMIT_S} in real time; "
                         f"{LOCKSTEP_TIME_LIMIT_S:g} in lockstep, where iterations bound each solve)")  # fmt: skip

@@ -210,6 +210,7 @@ class SolverLog:
         self.statuses: Counter[str] = Counter()
         self.kinds: Counter[str] = Counter()  # plans by step_kind
         self.methods: Counter[str] = Counter()
+        self.options: Counter[str] = Counter()  # plans per named non-paper option (Plan.options)
         self.commands = 0
         self.holds = 0  # hold commands, a repeated answer to a tick included
         self.hold_steps = 0  # hold commands of distinct stamps
@@ -223,6 +224,7 @@ class SolverLog:
         self.step_ms.append(plan.stats.total_ms)
         self.statuses[plan.stats.status] += 1
         self.methods[plan.method] += 1
+        self.options.update(plan.options)
         if plan.stats.step_kind != HOLD:  # a hold is counted from its command
             self.kinds[plan.stats.step_kind] += 1
             self.step_times.append((plan.stamp_ns, round(plan.dt * NS_PER_S)))
@@ -247,7 +249,8 @@ class SolverLog:
 
     def state(self) -> dict[str, Any]:
         return {"step_ms": [round(x, 3) for x in self.step_ms], "statuses": dict(self.statuses),
-                "kinds": dict(self.kinds), "methods": dict(self.methods), "commands": self.commands,
+                "kinds": dict(self.kinds), "methods": dict(self.methods), "options": dict(self.options),
+                "commands": self.commands,
                 "holds": self.holds, "hold_steps": self.hold_steps, "sources": dict(self.sources),
                 "last_command_ns": self.last_command_ns, "last_hold_ns": self.last_hold_ns,
                 "max_gap_s": self.max_gap_s, "step_times": [list(t) for t in self.step_times]}  # fmt: skip
@@ -256,6 +259,7 @@ class SolverLog:
         self.step_ms = [float(x) for x in data["step_ms"]]
         self.statuses, self.methods = Counter(data["statuses"]), Counter(data["methods"])
         self.kinds = Counter(data["kinds"])
+        self.options = Counter(data.get("options", {}))
         self.commands, self.holds, self.hold_steps = int(data["commands"]), int(data["holds"]), int(data["hold_steps"])
         self.sources = Counter(data["sources"])
         self.last_command_ns, self.max_gap_s = data["last_command_ns"], float(data["max_gap_s"])
@@ -462,6 +466,7 @@ class RunMetrics:
             "solver_max_ms": ms(max(v.step_ms) if v.step_ms else None),
             "solver_steps": len(v.step_ms),
             "solver_statuses": dict(v.statuses),
+            "method_options": sorted(v.options),
             "steps": steps,
             "fallback_steps": sum(n for kind, n in steps.items() if kind != "solved"),
             "steps_held_by_monitor": self.monitor.held_steps(v.step_times),

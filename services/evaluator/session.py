@@ -103,7 +103,10 @@ def format_summary(summary: dict[str, Any], folder: Path | str) -> str:
     """The summary as the lines ``make run`` prints."""
     s = summary
     mode = s.get("mode", "")
-    what = ", ".join(str(x) for x in (s.get("scene"), s.get("robot"), s.get("method"), mode) if x)
+    method = s.get("method")
+    if method and s.get("method_options"):
+        method = f"{method} (+ {', '.join(s['method_options'])}: not in the paper)"
+    what = ", ".join(str(x) for x in (s.get("scene"), s.get("robot"), method, mode) if x)
     status = s.get("mission_status", "n/a")
     mission = f"{status}" + (f" in {_value(s, 'mission_time_s', ' s')} of simulated time" if s.get("mission_time_s")
                              is not None else "") + (f" - {s['mission_reason']}" if s.get("mission_reason") else "")

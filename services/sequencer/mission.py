@@ -36,7 +36,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 import robots
-from schemas.base import FieldValueError, JointVector, NonEmptyName, PositiveFloat, Vec2, Vec3
+from schemas.base import FieldValueError, JointVector, NonEmptyName, NonNegativeFloat, PositiveFloat, Vec2, Vec3
 from schemas.tasks import ArmPostureTask, BaseLineTask, BasePositionTask, EEPositionTask
 
 MISSIONS_DIR = Path(__file__).resolve().parents[2] / "deploy" / "missions"
@@ -130,10 +130,6 @@ class RobotDefaults(_Strict):
     reach_tolerance: float  # m: EE within this of a pick/place target
     base_tolerance: float  # m: base within this of its goal
     phase_timeout_s: float
-    #: banner (E >= B): the lexicographic slack of the EE level, m per axis and stage. The schema's default
-    #: (0.01) lets the base level below move the EE up to ~0.017 m off its target, which then is the
-    #: banner's whole EE error (the weighted method, with no slack, tracks it to ~1 mm).
-    banner_ee_slack: float = 0.001
 
 
 ROBOT_DEFAULTS: dict[str, RobotDefaults] = {
@@ -169,15 +165,15 @@ class CarryPreset(_Preset):
     cruise_speed: PositiveFloat | None = None
     ee_target: Vec3 | None = Field(default=None, description="EE in the base frame (default: per robot)")
     goal_tolerance: PositiveFloat | None = None
-    ee_slack: PositiveFloat | None = Field(
-        default=None, description="lexicographic slack of the EE level, m (default: banner per robot, cup the "
-                                  "schema's); how far a lower level may move the EE off its optimum")
+    ee_slack: NonNegativeFloat | None = Field(
+        default=None, description="lexicographic slack of the EE level, m per axis and stage (default: the "
+                                  "schema's, 0: the hard constraint (2c)); how far a lower level may move the EE "
+                                  "off its optimum")
 
     def expand(self, robot: str) -> list[Phase]:
         d = self.defaults(robot)
-        slack = self.ee_slack or (d.banner_ee_slack if self.kind == "banner" else None)
         ee = EELevel(name=self.kind, target=self.ee_target or d.carry_ee_base, frame="base",
-                     **({"tolerance": slack} if slack else {}))
+                     **({"tolerance": self.ee_slack} if self.ee_slack is not None else {}))
         line = BaseLineLevel(name="to_goal", start="here", goal=self.goal, cruise_speed=self.cruise_speed or d.cruise_speed)
         levels = [ee, line] if self.kind == "banner" else [line, ee]
         return [Phase(name="carry", levels=levels, complete_when={"to_goal": self.goal_tolerance or d.base_tolerance},

@@ -77,7 +77,7 @@ class StagedRestoration:
         nm = block.names
         self.K, self.nb, self.params = K, 4 + m, block.params
         var = {k: nlp.variables[nm[k]] for k in ("z", "zeta", "lam", "p")}
-        par = {k: nlp.parameters[nm[k]] for k in ("p0", "v0", "v_des", "active", "radii", "obstacles")}
+        par = {k: nlp.parameters[nm[k]] for k in ("p0", "v0", "v_des", "active", "radii", "obstacles", "robot_on")}
         self.par_idx = {k: np.arange(b.start, b.start + b.size) for k, b in par.items()}
         cols = [np.arange(H) * K + k for k in range(K)]  # column j*K + k: human j, stage k
         self.stage_idx = [np.vstack([_indices(var["z"], np.arange(2), c), _indices(var["zeta"], np.arange(2), c),
@@ -86,14 +86,17 @@ class StagedRestoration:
 
         Xk, Pk, Vk, vdes = (ca.SX.sym(n, r, H) for n, r in (("X", self.nb), ("P", 2), ("V", 2), ("vdes", 2)))
         active, radii, obst = ca.SX.sym("active", H), ca.SX.sym("radii", H), ca.SX.sym("obst", 3, O)
-        rp, rv = ca.SX.sym("rp", 2), ca.SX.sym("rv", 2)
-        args = [Xk, Pk, Vk, vdes, active, radii, obst, rp, rv]
+        R = len(block.robot_radii)
+        rp, rv = ca.SX.sym("rp", 2 * R), ca.SX.sym("rv", 2 * R)
+        robot_on = ca.SX.sym("robot_on", R, H)
+        args = [Xk, Pk, Vk, vdes, active, radii, obst, rp, rv, robot_on]
 
         def evaluators(params):
-            newton = kkt_newton(H, O, params)
+            newton = kkt_newton(block.n_agents, O, params)
             Fs, Js = [], []
             for j in range(H):
-                ctx = block_context(j, Pk, Vk, vdes, active, radii, obst, params, rp, rv, block.robot_radius)
+                ctx = block_context(j, Pk, Vk, vdes, active, radii, obst, params, rp, rv, block.robot_radii,
+                                    robot_on[:, j])
                 F, J = newton(Xk[:, j], *ctx)
                 Fs.append(F)
                 Js.append(ca.densify(J))
@@ -115,12 +118,14 @@ class StagedRestoration:
         if not self.n_humans:
             return w, True
         xy, vel = (a.copy() for a in self.base_motion(X.ravel(order="F")))
-        xy, vel = xy.reshape(2, -1, order="F"), vel.reshape(2, -1, order="F")
+        rows = 2 * len(self.block.robot_radii)
+        xy, vel = xy.reshape(rows, -1, order="F"), vel.reshape(rows, -1, order="F")
         H = self.n_humans
         pv = {k: p[idx] for k, idx in self.par_idx.items()}
         Pk, Vk = pv["p0"].reshape(2, H, order="F"), pv["v0"].reshape(2, H, order="F")
         for k in range(self.K):
-            fixed = [Pk, Vk, pv["v_des"], pv["active"], pv["radii"], pv["obstacles"], xy[:, k], vel[:, k]]
+            fixed = [Pk, Vk, pv["v_des"], pv["active"], pv["radii"], pv["obstacles"], xy[:, k], vel[:, k],
+                     pv["robot_on"]]
             Xk, ok = self._solve_stage(w[self.stage_idx[k]], fixed)
             if not ok:
                 return w, False
@@ -194,19 +199,22 @@ class StagedRestoration:
         from sm2ith.humans.reference import Scene, kkt_slot_vector, solve_orca_qp
 
         H, O, P = self.n_humans, self.block.n_obstacles, self.params
-        Pk, Vk, vdes, active, radii, obst, rp, rv = fixed
+        Pk, Vk, vdes, active, radii, obst, rp, rv, robot_on = fixed
+        R = len(self.block.robot_radii)
         scene = Scene(Pk.reshape(2, H, order="F"), Vk.reshape(2, H, order="F"), vdes.reshape(2, H, order="F"),
-                      active.copy(), radii.copy(), obst.reshape(3, O, order="F"))
+                      active.copy(), radii.copy(), obst.reshape(3, O, order="F"), robot_on.reshape(R, H, order="F"))
         Xk = Xk.copy()
         for j in humans:
             sol = None
             if scene.active[j]:
                 others = [(scene.p0[:, l], scene.v0[:, l], scene.radii[j] + scene.radii[l], P.responsibility_human)
                           for l in range(H) if l != j and scene.active[l]]
-                others.append((rp, rv, scene.radii[j] + self.block.robot_radius, P.responsibility_robot))
+                for i, r_disc in ((i, r) for i, r in enumerate(self.block.robot_radii) if scene.robot_disc_on(i, j)):
+                    others.append((rp[2 * i:2 * i + 2], rv[2 * i:2 * i + 2], scene.radii[j] + r_disc,
+                                   P.responsibility_robot))
                 obstacles = [(scene.obstacles[0:2, o], scene.radii[j] + scene.obstacles[2, o])
                              for o in range(O) if scene.obstacles[2, o] > 0]
                 sol = solve_orca_qp(scene.p0[:, j], scene.v0[:, j], scene.v_des[:, j], others, obstacles, P)
-            Xk[:, j] = kkt_slot_vector(sol, j, scene, H, True)
+            Xk[:, j] = kkt_slot_vector(sol, j, scene, self.block.n_agents, len(self.block.robot_radii))
         self.counters["exact_solves"] += int(len(humans))
         return self._newton(Xk, fixed, self.stage, np.asarray(humans, dtype=int), self.tol, REFINE_ITER)[0]

@@ -38,8 +38,9 @@ def _check_sizes(N, max_humans, max_obstacles, robot_radius, params) -> None:
         raise ValueError(f"max_humans must be a non-negative integer, got {max_humans!r}")
     if not isinstance(max_obstacles, (int, np.integer)) or max_obstacles < 0:
         raise ValueError(f"max_obstacles must be a non-negative integer, got {max_obstacles!r}")
-    if not (np.isfinite(robot_radius) and robot_radius >= 0):
-        raise ValueError(f"robot_radius must be a non-negative number, got {robot_radius!r}")
+    radii = np.atleast_1d(np.asarray(robot_radius, dtype=float))
+    if radii.ndim != 1 or radii.size < 1 or not np.all(np.isfinite(radii) & (radii >= 0)):
+        raise ValueError(f"robot_radius must be a non-negative number or one per robot disc, got {robot_radius!r}")
     if not isinstance(params, HumanModelParams):
         raise ValueError(f"params must be a HumanModelParams, got {type(params).__name__}")
 
@@ -51,7 +52,11 @@ class _HumanBlock:
                  params: HumanModelParams, prefix: str, obstacles_name: str):
         _check_sizes(N, max_humans, max_obstacles, robot_radius, params)
         self.N, self.n_humans, self.n_obstacles = int(N), int(max_humans), int(max_obstacles)
-        self.robot_radius, self.params, self.prefix = float(robot_radius), params, prefix
+        self.robot_radii = tuple(float(r) for r in np.atleast_1d(np.asarray(robot_radius, dtype=float)))
+        """Radii of the robot's discs as the humans see them (:mod:`sm2ith.footprint`: base first)."""
+        self.robot_radius = self.robot_radii[0]
+        """The base disc's radius."""
+        self.params, self.prefix = params, prefix
         self.names = {"active": f"{prefix}_active", "radii": f"{prefix}_r", "obstacles": obstacles_name}
         self.active = builder.parameter(self.names["active"], self.n_humans)
         self.radii = builder.parameter(self.names["radii"], self.n_humans)
@@ -73,8 +78,8 @@ class InteractiveHumans(_HumanBlock):
     * parameters ``hum_p0``, ``hum_v0``, ``hum_vdes`` (2×H: measured positions, velocities, desired
       velocities), ``hum_active`` (H), ``hum_r`` (H radii), ``obst`` (3×O, name ``obstacles_name``);
     * variables ``hum_z`` (2×(H·N), human velocities; column ``j·N + k`` is human j at stage k),
-      ``hum_zeta`` (2×(H·N): rows ζa, ζv), ``hum_lam`` (m×(H·N), m = 2 + H + O: rows vmax, acc,
-      the H-1 other humans in index order, the robot base, the O obstacles);
+      ``hum_zeta`` (2×(H·N): rows ζa, ζv), ``hum_lam`` (m×(H·N), m = 2 + H - 1 + R + O: rows vmax, acc,
+      the H-1 other humans in index order, the robot's R discs, the O obstacles);
     * constraints ``hum_kkt_stat`` (4×(H·N)) and ``hum_kkt_fb`` (m×(H·N)), equalities to 0.
 
     Every root of ``hum_kkt_fb`` has ``λ > 0`` and ``c < 0`` and then ``ζ > 0`` by stationarity, so
@@ -82,9 +87,10 @@ class InteractiveHumans(_HumanBlock):
     ``λ, ζ >= 0``; ``explicit_primal_feasibility``: rows ``hum_kkt_primal`` = c <= 0) is offered but
     measured harmful with IPOPT: re-solves from a nearby warm start failed 2–4× more often.
 
-    ``robot_positions`` (SX 2×(N+1)) and ``robot_velocities`` (SX 2×N) are the robot base's planned
-    planar positions and velocities; the humans' problem at stage k sees column k of each (the
-    velocity the robot base has at stage k). The humans' own velocity at stage k is their action of
+    ``robot_positions`` (SX (2R)×(N+1)) and ``robot_velocities`` (SX (2R)×N) are the planned planar
+    positions and velocities of the robot's R discs (``robot_radius``: R radii; :mod:`sm2ith.footprint`:
+    the base disc, then the arm's), disc i in rows 2i, 2i+1; the humans' problem at stage k sees column k
+    of each (the velocity each disc has at stage k), one agent row per disc. The humans' own velocity at stage k is their action of
     stage k-1 (stage 0: ``hum_v0``); positions follow ``p_{k+1} = p_k + dt·z_k`` (5g). With
     ``position_variables`` (default) the positions of stages 1..N are variables ``hum_p`` (2×(H·N),
     column ``j·N + k - 1``) tied by the equalities ``hum_dyn``; otherwise they are expressions of
@@ -106,11 +112,17 @@ class InteractiveHumans(_HumanBlock):
                  multiplier_bounds: bool = False, position_variables: bool = True):
         super().__init__(builder, N, max_humans, max_obstacles, robot_radius, params, prefix, obstacles_name)
         N, H, O, P = self.N, self.n_humans, self.n_obstacles, params
-        if robot_positions.shape != (2, N + 1):
-            raise ValueError(f"robot_positions must be 2×(N+1) = 2×{N + 1}, got {robot_positions.shape}")
-        if robot_velocities.shape != (2, N):
-            raise ValueError(f"robot_velocities must be 2×N = 2×{N}, got {robot_velocities.shape}")
-        self.n_rows = n_rows(H, O)
+        R = len(self.robot_radii)
+        if robot_positions.shape != (2 * R, N + 1):
+            raise ValueError(f"robot_positions must be {2 * R}×(N+1) = {2 * R}×{N + 1}, got {robot_positions.shape}")
+        if robot_velocities.shape != (2 * R, N):
+            raise ValueError(f"robot_velocities must be {2 * R}×N = {2 * R}×{N}, got {robot_velocities.shape}")
+        self.n_agents = H - 1 + R
+        """Agent rows of each human's ORCA problem: the other humans, then the robot's discs."""
+        self.names["robot_on"] = f"{prefix}_robot_on"
+        self.robot_on = builder.parameter(self.names["robot_on"], (R, H))
+        """R×H flags: which robot discs each human's problem avoids (default all; see :func:`nearest_disc_mask`)."""
+        self.n_rows = n_rows(self.n_agents, O)
         nm = self.names
         nm.update(p0=f"{prefix}_p0", v0=f"{prefix}_v0", v_des=f"{prefix}_vdes", z=f"{prefix}_z",
                   zeta=f"{prefix}_zeta", lam=f"{prefix}_lam", stat=f"{prefix}_kkt_stat", fb=f"{prefix}_kkt_fb",
@@ -142,7 +154,7 @@ class InteractiveHumans(_HumanBlock):
                     cols.append(cols[-1] + P.dt * self.velocities[j][:, k])
                 self.positions.append(ca.horzcat(*cols))
 
-        blk = kkt_block(H, O, P)
+        blk = kkt_block(self.n_agents, O, P)
         stats, cons, fbs = [None] * (H * N), [None] * (H * N), [None] * (H * N)
         for k in range(N):
             Pk = ca.horzcat(*[self.positions[j][:, k] for j in range(H)]) if H else ca.SX(2, 0)
@@ -151,7 +163,8 @@ class InteractiveHumans(_HumanBlock):
                 col = j * N + k
                 x = ca.vertcat(self.z[:, col], self.zeta[:, col], self.lam[:, col])
                 ctx = block_context(j, Pk, Vk, self.v_des, self.active, self.radii, self.obstacles, P,
-                                    robot_positions[:, k], robot_velocities[:, k], self.robot_radius)
+                                    robot_positions[:, k], robot_velocities[:, k], self.robot_radii,
+                                    self.robot_on[:, j])
                 stats[col], cons[col], fbs[col], _n, _rho = blk(x, *ctx)
         if H:
             builder.equal(nm["stat"], ca.horzcat(*stats))
@@ -164,15 +177,18 @@ class InteractiveHumans(_HumanBlock):
         (rows ``(cx, cy, r)``, r > 0, at most ``max_obstacles``), padded with absent slots."""
         scene = self._scene(humans, obstacles)
         vals = self._common_values(scene)
-        vals.update({self.names["p0"]: scene.p0, self.names["v0"]: scene.v0, self.names["v_des"]: scene.v_des})
+        vals.update({self.names["p0"]: scene.p0, self.names["v0"]: scene.v0, self.names["v_des"]: scene.v_des,
+                     self.names["robot_on"]: np.ones((len(self.robot_radii), self.n_humans))})
         return vals
 
     def scene_from_values(self, param_values: dict[str, np.ndarray]) -> Scene:
         """The padded numeric scene encoded in a parameter dict (inverse of :meth:`parameter_values`)."""
         nm, H, O = self.names, self.n_humans, self.n_obstacles
         get = lambda key, shape: np.asarray(param_values[nm[key]], dtype=float).reshape(shape)  # noqa: E731
+        robot_on = param_values.get(nm["robot_on"])
         return Scene(get("p0", (2, H)), get("v0", (2, H)), get("v_des", (2, H)), get("active", H),
-                     get("radii", H), get("obstacles", (3, O)))
+                     get("radii", H), get("obstacles", (3, O)),
+                     None if robot_on is None else np.asarray(robot_on, dtype=float).reshape(len(self.robot_radii), H))
 
     def warm_start(self, param_values: dict[str, np.ndarray], robot_positions_num, robot_velocities_num
                    ) -> dict[str, np.ndarray]:
@@ -186,7 +202,7 @@ class InteractiveHumans(_HumanBlock):
         robot_p = np.asarray(robot_positions_num, dtype=float)
         robot_v = np.asarray(robot_velocities_num, dtype=float)
         roll = rollout_scene(self.scene_from_values(param_values), self.params, N, robot_p, robot_v,
-                             self.robot_radius, smoothing=True)
+                             self.robot_radii, smoothing=True)
         X = np.zeros((N_STAT + self.n_rows, H * N))
         for k in range(N):
             for j in range(H):

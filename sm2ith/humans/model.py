@@ -212,13 +212,29 @@ def kkt_newton(n_agents: int, n_obstacles: int, params: HumanModelParams) -> ca.
     return ca.Function(f"orca_newton_A{n_agents}_O{n_obstacles}", args, [F, ca.jacobian(F, args[0])])
 
 
+def robot_discs(robot_position, robot_velocity, robot_radius) -> list[tuple]:
+    """The robot's discs as ``[(position 2, velocity 2, radius)]``: ``robot_position``/``robot_velocity``
+    stack R discs (2R entries, disc i at rows 2i, 2i+1; SX or DM), ``robot_radius`` is one radius or R."""
+    if robot_position is None:
+        return []
+    radii = list(np.atleast_1d(np.asarray(robot_radius, dtype=float)))
+    R = len(radii)
+    if robot_position.shape[0] * robot_position.shape[1] != 2 * R:
+        raise ValueError(f"robot_position has {robot_position.shape[0] * robot_position.shape[1]} entries for "
+                         f"{R} robot disc(s): expected {2 * R}")
+    pos, vel = ca.vec(robot_position), ca.vec(robot_velocity)
+    return [(pos[2 * i:2 * i + 2], vel[2 * i:2 * i + 2], radii[i]) for i in range(R)]
+
+
 def block_context(j: int, positions, velocities, v_des, active, radii, obstacles, params: HumanModelParams,
-                  robot_position=None, robot_velocity=None, robot_radius: float = 0.0) -> list:
+                  robot_position=None, robot_velocity=None, robot_radius=0.0, robot_on=None) -> list:
     """The non-``x`` arguments of :func:`kkt_block` for human ``j`` at one stage, in slot layout.
 
     ``positions``/``velocities``/``v_des`` are 2×H (SX or DM), ``active`` and ``radii`` H-vectors,
     ``obstacles`` 3×O (cx, cy, r; r = 0 absent). Agent slots: every other human in index order,
-    then the robot base if ``robot_position`` is given. Works on SX (NLP) and DM (numerics) alike.
+    then the robot's discs if ``robot_position`` is given (see :func:`robot_discs`: the base disc, then the
+    arm's, :mod:`sm2ith.footprint`); ``robot_on`` (R, optional, default all 1) switches each disc's row for this
+    human on or off (off rows are masked exactly, as absent humans are). Works on SX (NLP) and DM (numerics) alike.
     """
     H = positions.shape[1]
     others = [l for l in range(H) if l != j]
@@ -227,12 +243,12 @@ def block_context(j: int, positions, velocities, v_des, active, radii, obstacles
     comb_r = [radii[j] + radii[l] for l in others]
     resp = [params.responsibility_human] * len(others)
     on = [active[l] for l in others]
-    if robot_position is not None:
-        cols_p.append(robot_position)
-        cols_v.append(robot_velocity)
-        comb_r.append(radii[j] + robot_radius)
+    for i, (p_r, v_r, r_r) in enumerate(robot_discs(robot_position, robot_velocity, robot_radius)):
+        cols_p.append(p_r)
+        cols_v.append(v_r)
+        comb_r.append(radii[j] + r_r)
         resp.append(params.responsibility_robot)
-        on.append(1)
+        on.append(1 if robot_on is None else robot_on[i])
     O = obstacles.shape[1]
     row = lambda xs: ca.horzcat(*xs) if xs else ca.DM(1, 0)  # noqa: E731
     col2 = lambda xs: ca.horzcat(*xs) if xs else ca.DM(2, 0)  # noqa: E731

@@ -14,6 +14,7 @@ roll-out satisfies the NLP's constraints to round-off.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -185,10 +186,16 @@ class Scene:
     active: np.ndarray
     radii: np.ndarray
     obstacles: np.ndarray
+    robot_on: np.ndarray | None = None
+    """R×H: which of the robot's R discs each human's ORCA problem avoids (None: all of them)."""
 
     @property
     def n_humans(self) -> int:
         return self.p0.shape[1]
+
+    def robot_disc_on(self, i: int, j: int) -> bool:
+        """Whether human ``j`` avoids the robot's disc ``i``."""
+        return True if self.robot_on is None else bool(self.robot_on[i, j] > 0.5)
 
 
 def _obstacle_array(obstacles) -> np.ndarray:
@@ -277,21 +284,27 @@ def _newton(fn: ca.Function, x0: np.ndarray, ctx: list, tol: float = 1e-11, max_
 
 
 def rollout_scene(scene: Scene, params: HumanModelParams, N: int, robot_positions=None, robot_velocities=None,
-                  robot_radius: float = 0.0, smoothing: bool = False) -> OrcaRollout:
-    """Roll the padded scene forward ``N`` steps (see module doc); robot optional (both or neither)."""
+                  robot_radius=0.0, smoothing: bool = False) -> OrcaRollout:
+    """Roll the padded scene forward ``N`` steps (see module doc); robot optional (both or neither).
+
+    The robot is R discs (:mod:`sm2ith.footprint`): ``robot_positions`` (2R)×(N+1) and ``robot_velocities``
+    (2R)×N stack them (disc i: rows 2i, 2i+1), ``robot_radius`` is one radius or R of them."""
     P = params
     H, O = scene.n_humans, scene.obstacles.shape[1]
     with_robot = robot_positions is not None
+    R = 0
     if with_robot:
         robot_positions = np.asarray(robot_positions, dtype=float)
         robot_velocities = np.asarray(robot_velocities, dtype=float)
-        if robot_positions.shape[0] != 2 or robot_positions.shape[1] < N:
-            raise ValueError(f"robot_positions must be 2×(N+1) (N = {N}), got {robot_positions.shape}")
-        if robot_velocities.shape[0] != 2 or robot_velocities.shape[1] < N:
-            raise ValueError(f"robot_velocities must be 2×N (N = {N}), got {robot_velocities.shape}")
+        disc_radii = np.atleast_1d(np.asarray(robot_radius, dtype=float))
+        R = len(disc_radii)
+        if robot_positions.shape[0] != 2 * R or robot_positions.shape[1] < N:
+            raise ValueError(f"robot_positions must be {2 * R}×(N+1) (N = {N}, {R} disc(s)), got {robot_positions.shape}")
+        if robot_velocities.shape[0] != 2 * R or robot_velocities.shape[1] < N:
+            raise ValueError(f"robot_velocities must be {2 * R}×N (N = {N}, {R} disc(s)), got {robot_velocities.shape}")
         if not (np.all(np.isfinite(robot_positions[:, :N])) and np.all(np.isfinite(robot_velocities[:, :N]))):
             raise ValueError("robot trajectory contains a non-finite value")
-    n_agents = H - 1 + (1 if with_robot else 0)
+    n_agents = H - 1 + R
     newton = kkt_newton(n_agents, O, P) if smoothing else None
     pos = np.zeros((H, 2, N + 1))
     vel = np.zeros((H, 2, N))
@@ -307,18 +320,19 @@ def rollout_scene(scene: Scene, params: HumanModelParams, N: int, robot_position
             if scene.active[j]:
                 others = [(Pk[:, l], Vk[:, l], scene.radii[j] + scene.radii[l], P.responsibility_human)
                           for l in range(H) if l != j and scene.active[l]]
-                if with_robot:
-                    others.append((robot_positions[:, k], robot_velocities[:, k], scene.radii[j] + robot_radius,
-                                   P.responsibility_robot))
+                for i in (i for i in range(R) if scene.robot_disc_on(i, j)):
+                    others.append((robot_positions[2 * i:2 * i + 2, k], robot_velocities[2 * i:2 * i + 2, k],
+                                   scene.radii[j] + disc_radii[i], P.responsibility_robot))
                 obstacles = [(scene.obstacles[0:2, o], scene.radii[j] + scene.obstacles[2, o])
                              for o in range(O) if scene.obstacles[2, o] > 0]
                 sol = solve_orca_qp(Pk[:, j], Vk[:, j], scene.v_des[:, j], others, obstacles, P)
-            x = kkt_slot_vector(sol, j, scene, n_agents, with_robot)
+            x = kkt_slot_vector(sol, j, scene, n_agents, R)
             if smoothing:
                 ctx = block_context(j, ca.DM(Pk), ca.DM(Vk), ca.DM(scene.v_des), ca.DM(scene.active),
                                     ca.DM(scene.radii), obst_dm, P,
                                     ca.DM(robot_positions[:, k]) if with_robot else None,
-                                    ca.DM(robot_velocities[:, k]) if with_robot else None, robot_radius)
+                                    ca.DM(robot_velocities[:, k]) if with_robot else None, robot_radius,
+                                    None if scene.robot_on is None else ca.DM(scene.robot_on[:, j]))
                 x = _newton(newton, x, ctx)
             vel[j, :, k] = x[0:2]
             blocks_k.append(x)
@@ -329,8 +343,9 @@ def rollout_scene(scene: Scene, params: HumanModelParams, N: int, robot_position
     return OrcaRollout(pos, vel, blocks, solutions)
 
 
-def kkt_slot_vector(sol: OrcaSolution | None, j: int, scene: Scene, n_agents: int, with_robot: bool) -> np.ndarray:
-    """``x = [z; ζa; ζv; λ]`` in slot layout from an exact solution (absent human: ``z = v_des``)."""
+def kkt_slot_vector(sol: OrcaSolution | None, j: int, scene: Scene, n_agents: int, robot_discs: int) -> np.ndarray:
+    """``x = [z; ζa; ζv; λ]`` in slot layout from an exact solution (absent human: ``z = v_des``); the robot's
+    ``robot_discs`` agent rows follow the other humans' (``True``/``False`` count as 1/0)."""
     H, O = scene.n_humans, scene.obstacles.shape[1]
     x = np.zeros(N_STAT + 2 + n_agents + O)
     if sol is None:
@@ -344,9 +359,10 @@ def kkt_slot_vector(sol: OrcaSolution | None, j: int, scene: Scene, n_agents: in
         if scene.active[l]:
             lam[2 + slot] = sol.multipliers[src]
             src += 1
-    if with_robot:
-        lam[2 + H - 1] = sol.multipliers[src]
-        src += 1
+    for i in range(int(robot_discs)):
+        if scene.robot_disc_on(i, j):
+            lam[2 + H - 1 + i] = sol.multipliers[src]
+            src += 1
     for o in range(O):
         if scene.obstacles[2, o] > 0:
             lam[2 + n_agents + o] = sol.multipliers[src]
@@ -355,17 +371,20 @@ def kkt_slot_vector(sol: OrcaSolution | None, j: int, scene: Scene, n_agents: in
 
 
 def orca_rollout(humans: Sequence[HumanState], obstacles, params: HumanModelParams, N: int,
-                 robot_positions=None, robot_velocities=None, robot_radius: float = 0.0) -> OrcaRollout:
+                 robot_positions=None, robot_velocities=None, robot_radius=0.0, robot_on=None) -> OrcaRollout:
     """Exact ORCA roll-out of ``humans`` for ``N`` steps among ``obstacles`` (rows ``(cx, cy, r)``).
 
-    The robot base (optional) follows ``robot_positions`` (2×(N+1)) with ``robot_velocities``
-    (2×N) and has radius ``robot_radius``. Returns positions H×2×(N+1) and velocities H×2×N.
+    The robot (optional) follows ``robot_positions`` (2×(N+1), or (2R)×(N+1) for R discs) with
+    ``robot_velocities`` (2×N, or (2R)×N) and has radius ``robot_radius`` (one, or R); ``robot_on`` (R×H,
+    optional) says which discs each human avoids (default: all). Returns positions H×2×(N+1) and velocities H×2×N.
     """
     if not isinstance(N, (int, np.integer)) or N < 1:
         raise ValueError(f"N must be a positive integer, got {N!r}")
     if (robot_positions is None) != (robot_velocities is None):
         raise ValueError("give both robot_positions and robot_velocities, or neither")
-    if not (np.isfinite(robot_radius) and robot_radius >= 0):
+    if not np.all(np.isfinite(np.asarray(robot_radius, dtype=float)) & (np.asarray(robot_radius, dtype=float) >= 0)):
         raise ValueError(f"robot_radius must be >= 0, got {robot_radius!r}")
     scene = make_scene(humans, obstacles, params)
+    if robot_on is not None:
+        scene = dataclasses.replace(scene, robot_on=np.asarray(robot_on, dtype=float).reshape(-1, scene.n_humans))
     return rollout_scene(scene, params, int(N), robot_positions, robot_velocities, robot_radius)

@@ -1,4 +1,9 @@
-"""Closed loop in-process: scripted walkers cross the robot's path (Fig. 3-like); the robot gets there safely."""
+"""Closed loop in-process: scripted walkers cross the robot's path (Fig. 3-like); the robot gets there safely.
+
+Scripted walkers never react to the robot, which the paper's SM2ITH assumes people do (their ORCA model):
+against them it runs with the constant-velocity guard (``SafetyConfig.reaction_steps``, ``--cv-guard auto``), the
+named option for people who may not yield. Without it the Ridgeback touched the 1-walker crossing (clearance
+-0.44 m); reacting people are the fidelity benchmark's (``bench.fidelity``) and the stack tests'."""
 
 from __future__ import annotations
 
@@ -6,7 +11,7 @@ import numpy as np
 import pytest
 
 from sm2ith import sim
-from sm2ith.config import ControllerConfig
+from sm2ith.config import ControllerConfig, SafetyConfig
 from sm2ith.controller import Controller
 
 
@@ -18,7 +23,8 @@ from sm2ith.controller import Controller
 ])
 def test_robot_reaches_its_goal_without_touching_anyone(robot_models, name, n_humans):
     robot = robot_models[name]
-    cfg = ControllerConfig(robot=name, method="sm2ith", max_humans=n_humans, max_obstacles=0, time_limit=30.0)
+    cfg = ControllerConfig(robot=name, method="sm2ith", max_humans=n_humans, max_obstacles=0, time_limit=30.0,
+                           safety=SafetyConfig(reaction_steps=None))
     ctrl = Controller(cfg, robot=robot)
     scenario = sim.crossing_scenario(robot, n_humans, seed=0)
     res = sim.run(ctrl, scenario)

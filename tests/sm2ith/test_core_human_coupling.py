@@ -7,16 +7,19 @@ import pytest
 
 from sm2ith.config import ControllerConfig
 from sm2ith.controller import Controller
-from sm2ith.formulation import default_human_params, robot_footprint
+from sm2ith.formulation import default_human_params, orca_footprint
 from sm2ith.humans import HumanState, solve_orca_qp
 from sm2ith.state import RobotStateInput
 from sm2ith.tasks import BasePathTask, EEPositionTask
 
 
-@pytest.mark.parametrize("name, ahead", [("ridgeback_ur10", 2.6), ("stretch3", 1.7)])
-def test_first_stage_human_velocity_is_the_exact_orca_solution(robot_models, name, ahead):
+# ``ahead``: 2 m from the Ridgeback's base disc to the first person once its arm disc (reaching 1.3 m) is counted
+@pytest.mark.parametrize("backend", ["ipopt", "sqp"])
+@pytest.mark.parametrize("name, ahead", [("ridgeback_ur10", 3.3), ("stretch3", 1.7)])
+def test_first_stage_human_velocity_is_the_exact_orca_solution(robot_models, name, ahead, backend):
     robot = robot_models[name]
-    cfg = ControllerConfig(robot=name, method="sm2ith", max_humans=2, max_obstacles=1, time_limit=30.0)
+    cfg = ControllerConfig(robot=name, method="sm2ith", max_humans=2, max_obstacles=1, time_limit=30.0,
+                           backend=backend)
     ctrl = Controller(cfg, robot=robot)
     q0 = np.asarray(robot.home_q, dtype=float).copy()
     q0[:3] = (0.0, 0.0, 0.0)
@@ -32,17 +35,17 @@ def test_first_stage_human_velocity_is_the_exact_orca_solution(robot_models, nam
     assert out.stats.fallback == "none", out.stats
 
     params = default_human_params(cfg)
-    centre, radius = robot_footprint(robot)
-    c, s = np.cos(q0[2]), np.sin(q0[2])
-    offset = np.array([c * centre[0] - s * centre[1], s * centre[0] + c * centre[1]])
-    qdot = np.asarray(robot.G(q0)).reshape(robot.nq, robot.nv) @ nu0
-    robot_pos = q0[:2] + offset
-    robot_vel = qdot[:2] + qdot[2] * np.array([-offset[1], offset[0]])
+    # the robot as the people's model sees it: base and arm discs, each person avoiding the one nearest to it
+    footprint = orca_footprint(robot, cfg)
+    assert footprint.n_discs > 1
+    centres, velocities = footprint.at(robot, q0, nu0)
+    nearest = footprint.nearest(centres, np.array([h.position for h in humans]))
     deviations = []
     for j, hum in enumerate(humans):
         other = humans[1 - j]
+        i = nearest[j]
         others = [(np.asarray(other.position), np.asarray(other.velocity), 2 * params.radius, params.responsibility_human),
-                  (robot_pos, robot_vel, params.radius + radius, params.responsibility_robot)]
+                  (centres[i], velocities[i], params.radius + footprint.radii[i], params.responsibility_robot)]
         obst = [(np.array(obstacles[0][:2]), obstacles[0][2] + params.radius)]
         v_des = hum.velocity if hum.desired_velocity is None else hum.desired_velocity
         exact = solve_orca_qp(hum.position, hum.velocity, v_des, others, obst, params).z

@@ -11,7 +11,7 @@ import pytest
 
 from sm2ith.backends.sqp import SqpBackend, SqpOptions, StepClock, level_share, variable_stages
 from sm2ith.controller import Controller
-from tests.sm2ith.test_fast_backend_sqp import _config, _residuals, _scene, _step
+from tests.sm2ith.test_fast_backend_sqp import _config, _guard_blocks, _residuals, _scene, _step
 
 EQUALITIES = ("dynamics", "hum_dyn", "hum_kkt_stat", "hum_kkt_fb")
 
@@ -74,7 +74,7 @@ def test_a_budget_stop_is_feasible_executed_and_reported(ridgeback):
         r = _residuals(lv, res.w, call["p"], call["lbw"], call["ubw"])
         for name in EQUALITIES:
             assert r[name] <= 1e-8, (name, r[name])
-        for name in ("cbf", "cbf_reaction", "self_collision", "bounds") + (("lex0",) if lv.level == 1 else ()):
+        for name in (*_guard_blocks(lv), "cbf", "self_collision", "bounds") + (("lex0",) if lv.level == 1 else ()):
             assert r[name] <= SqpOptions().violation_tol, (name, r[name])
     assert recs[0].calls[-1]["res"].sqp_iterations == 1 and recs[1].calls[-1]["res"].sqp_iterations == 0
     # the controller reports the levels as executed but not converged (not hidden)

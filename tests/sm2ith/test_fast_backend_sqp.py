@@ -80,6 +80,11 @@ def reference(ridgeback):
     return Controller(_config(3), robot=ridgeback)
 
 
+def _guard_blocks(level) -> tuple[str, ...]:
+    """The constant-velocity guard's block, where the level has it (``--cv-guard``; off by default)."""
+    return ("cbf_reaction",) if "cbf_reaction" in level.nlp.constraints else ()
+
+
 def _residuals(level, w, p, lbw, ubw):
     nlp = level.nlp
     import casadi as ca
@@ -108,7 +113,7 @@ def test_sqp_solution_satisfies_every_constraint(ridgeback, strict_sqp, seed):
         for name in ("dynamics", "hum_dyn", "hum_kkt_stat", "hum_kkt_fb"):
             assert r[name] <= 1e-8, (name, r[name])
         # inequalities: DT-CBF (both blocks), self-collision, lexicographic rows, bounds
-        for name in ("cbf", "cbf_reaction", "self_collision", "bounds") + (("lex0",) if lv.level == 1 else ()):
+        for name in (*_guard_blocks(lv), "cbf", "self_collision", "bounds") + (("lex0",) if lv.level == 1 else ()):
             assert r[name] <= SqpOptions().violation_tol, (name, r[name])
     # the humans' multipliers stay dual feasible (FB roots have lambda > 0)
     lam = hier.levels[0].nlp.variables["hum_lam"].take(recs[0].calls[-1]["res"].w)
@@ -303,7 +308,7 @@ def test_a_trial_left_outside_the_band_by_its_cbf_rows_is_accepted_with_its_slac
             iterations[lift] += res.iterations
             converged[lift] += res.converged
             r = _residuals(hier.levels[0], res.w, call["p"], call["lbw"], call["ubw"])
-            for name in ("cbf", "cbf_reaction", "self_collision", "bounds"):
+            for name in (*_guard_blocks(hier.levels[0]), "cbf", "self_collision", "bounds"):
                 assert r[name] <= SqpOptions().violation_tol, (lift, name, r[name])
     assert solvers[True].counters["slack_corrections"] >= len(corrected)
     assert solvers[False].counters["slack_corrections"] == 0

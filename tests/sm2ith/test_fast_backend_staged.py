@@ -9,9 +9,8 @@ from sm2ith.backends.sqp import SqpBackend, SqpOptions
 from sm2ith.backends.staged import StagedRestoration
 from sm2ith.config import ControllerConfig
 from sm2ith.controller import Controller
-from sm2ith.formulation import build_level, default_human_params, robot_footprint
-from sm2ith.humans import solve_orca_qp
-from tests.sm2ith.test_fast_backend_sqp import _config, _residuals, _scene, _step
+from sm2ith.formulation import build_level, exact_first_reaction
+from tests.sm2ith.test_fast_backend_sqp import _config, _guard_blocks, _residuals, _scene, _step
 
 
 def _solved(ridgeback, n_humans: int, K: int | None = None):
@@ -89,7 +88,7 @@ def test_staged_mode_always_gives_a_feasible_converged_solution(ridgeback):
         assert call["res"].converged
         r = _residuals(lv, call["res"].w, call["p"], call["lbw"], call["ubw"])
         assert max(r[n] for n in ("dynamics", "hum_dyn", "hum_kkt_stat", "hum_kkt_fb")) <= 1e-8, r
-        assert max(r[n] for n in ("cbf", "cbf_reaction", "self_collision", "bounds")) <= 1e-4, r
+        assert max(r[n] for n in (*_guard_blocks(lv), "cbf", "self_collision", "bounds")) <= 1e-4, r
 
 
 def test_kkt_stages_config_is_validated():
@@ -110,7 +109,7 @@ def test_kkt_block_on_the_first_stages_then_constant_velocity(ridgeback):
         call = rec.calls[-1]
         r = _residuals(lvl, call["res"].w, call["p"], call["lbw"], call["ubw"])
         assert max(r[n] for n in ("dynamics", "hum_dyn", "hum_kkt_stat", "hum_kkt_fb")) <= 1e-8, r
-        assert max(r[n] for n in ("cbf", "cbf_reaction", "self_collision", "bounds")) <= 1e-4, r
+        assert max(r[n] for n in (*_guard_blocks(lvl), "cbf", "self_collision", "bounds")) <= 1e-4, r
     plan = out.plan
     N = plan.human_velocities.shape[1]
     for j in range(len(humans)):
@@ -118,25 +117,13 @@ def test_kkt_block_on_the_first_stages_then_constant_velocity(ridgeback):
         np.testing.assert_allclose(plan.human_velocities[j, K:], np.tile(v_last, (N - K, 1)), atol=1e-12)
         steps = np.arange(1, N - K + 1)[:, None] * 0.1
         np.testing.assert_allclose(plan.humans[j, K + 1:], plan.humans[j, K] + steps * v_last, atol=1e-9)
-    # the first stage is still the exact ORCA reaction to the robot's current motion
-    cfg = hier.config
-    params = default_human_params(cfg)
-    centre, radius = robot_footprint(ridgeback)
+    # the first stage is still the exact ORCA reaction to the robot's current motion (its footprint discs)
     q, nu = state.q, state.nu
-    c, s = np.cos(q[2]), np.sin(q[2])
-    off = np.array([c * centre[0] - s * centre[1], s * centre[0] + c * centre[1]])
-    qdot = np.asarray(ridgeback.G(q)).reshape(ridgeback.nq, ridgeback.nv) @ nu
-    robot = (q[:2] + off, qdot[:2] + qdot[2] * np.array([-off[1], off[0]]), params.radius + radius,
-             params.responsibility_robot)
-    obst = [(np.asarray(o[:2]), o[2] + params.radius) for o in obstacles]
     humans = sorted(humans, key=lambda h: float(np.linalg.norm(np.asarray(h.position) - q[:2])))  # plan order
+    exact = exact_first_reaction(ridgeback, hier.config, q, nu, humans, obstacles)
     for j, hum in enumerate(humans):
         np.testing.assert_allclose(plan.humans[j, 0], hum.position, atol=1e-12)
-        other = humans[1 - j]
-        others = [(np.asarray(other.position), np.asarray(other.velocity), 2 * params.radius,
-                   params.responsibility_human), robot]
-        exact = solve_orca_qp(hum.position, hum.velocity, hum.velocity, others, obst, params).z
-        assert np.linalg.norm(plan.human_velocities[j, 0] - exact) <= 1e-3
+        assert np.linalg.norm(plan.human_velocities[j, 0] - exact[j]) <= 1e-3
 
 
 def test_default_configs_keep_the_whole_horizon(ridgeback):

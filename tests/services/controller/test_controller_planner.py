@@ -57,17 +57,20 @@ def test_the_limit_must_be_positive():
         Planner(ControllerConfig(robot=ROBOT.name), tracks_max_age_s=0.0)
 
 
-def test_the_default_margin_is_the_separation_monitors_standstill_distance():
-    from services.controller.service import build_parser, controller_config, default_human_margin
-    from services.driver.safety_monitor import SeparationParameters
+def test_the_default_margin_is_the_methods_and_the_cv_guard_is_off():
+    from services.controller.service import build_parser, controller_config
 
-    standstill = SeparationParameters().standstill_distance(data_age_s=0.1)
-    assert standstill == pytest.approx(1.6 * 0.2 + 3.0348 * 0.03 + 0.02 + 0.1, abs=1e-3)  # 0.531 m
-    assert default_human_margin(0.1) == 0.54 and default_human_margin(0.1) >= standstill
     args = build_parser().parse_args(["--robot", ROBOT.name, "--lockstep"])
-    assert controller_config(args, ROBOT.name).safety.human_margin == 0.54
-    args = build_parser().parse_args(["--robot", ROBOT.name, "--lockstep", "--human-margin", "0.2"])
-    assert controller_config(args, ROBOT.name).safety.human_margin == 0.2
+    cfg = controller_config(args, ROBOT.name)
+    assert cfg.safety.human_margin == pytest.approx(0.1)  # the tracker's 99 % bound, not the monitor's distance
+    assert cfg.safety.reaction_steps == 0 and "cv_guard" not in " ".join(cfg.method_options())
+    args = build_parser().parse_args(["--robot", ROBOT.name, "--lockstep", "--human-margin", "0.2",
+                                      "--cv-guard", "auto"])
+    cfg = controller_config(args, ROBOT.name)
+    assert cfg.safety.human_margin == 0.2 and cfg.safety.reaction_steps is None
+    assert "cv_guard=auto" in cfg.method_options()
+    args = build_parser().parse_args(["--robot", ROBOT.name, "--cv-guard", "4"])
+    assert controller_config(args, ROBOT.name).method_options()[0] == "cv_guard=4"
 
 
 def test_kkt_stages_reach_the_core_config():

@@ -61,11 +61,11 @@ def test_a_base_beside_the_line_but_short_of_its_end_or_within_tolerance_keeps_t
     assert line_of(runner).start == [-3.0, 0.0] and any(e.kind == "done" for o in outs for e in o.events)
 
 
-def test_banner_ee_level_has_a_tight_lexicographic_slack_and_cup_keeps_the_default():
+def test_every_level_has_the_hard_lexicographic_constraint_by_default_and_a_mission_may_relax_one():
     banner = load_mission_file("banner_stretch3").phases[0].levels
     cup = load_mission_file("cup_stretch3").phases[0].levels
-    assert [(lvl.kind, lvl.tolerance) for lvl in banner] == [("ee_position", 0.001), ("base_line", 0.01)]
-    assert [(lvl.kind, lvl.tolerance) for lvl in cup] == [("base_line", 0.01), ("ee_position", 0.01)]
+    assert [(lvl.kind, lvl.tolerance) for lvl in banner] == [("ee_position", 0.0), ("base_line", 0.0)]
+    assert [(lvl.kind, lvl.tolerance) for lvl in cup] == [("base_line", 0.0), ("ee_position", 0.0)]
     custom = expand_mission({"robot": "stretch3", "kind": "cup", "goal": [3.0, 0.0], "ee_slack": 0.004},
                             source="test").phases[0].levels  # fmt: skip
     assert custom[1].tolerance == 0.004
