@@ -35,10 +35,12 @@ experiments: setup
 clean:
 	rm -rf $(VENV) runs .pytest_cache
 
-# Solver backends side by side (IPOPT reference vs the real-time SQP); ARGS=--quick for a short run.
+# Solver backends side by side (IPOPT reference vs the real-time SQP), then the fidelity benchmark (sm2ith, cvmm,
+# react among RVO2 people, in process: runs/bench/fidelity.json); ARGS=--quick for a short run of both.
 .PHONY: bench
 bench: setup
 	$(PY) -m bench.solver $(ARGS)
+	$(PY) -m bench.fidelity $(filter --quick,$(ARGS))
 
 # Soak: the full stack in lockstep for >= 10 simulated minutes, each service's RSS sampled (runs/soak/soak.json,
 # soak.png); fails if a service grew >= 10 % after warm-up or crashed.  make soak ARGS="--quick" (1 minute)

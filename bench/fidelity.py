@@ -24,7 +24,7 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -117,8 +117,21 @@ def make_controller(robot, method: str, n_humans: int, backend: str, cv_guard: i
     return Controller(cfg, robot=robot)
 
 
-def run_scene(ctrl: Controller, scene: Scene, goal_tolerance: float = 0.15) -> FidelityRun:
-    """The closed loop of one scene: controller at its dt, people and contacts every 10 ms."""
+def intended_velocity(spec, position: np.ndarray, t: float) -> np.ndarray:
+    """What a walker of :func:`crossing_scene` means to do: its speed toward its waypoint (0 before it sets
+    off and once there), whatever it does to avoid others."""
+    (goal,) = spec.waypoints
+    offset = np.asarray(goal, dtype=float) - position
+    dist = float(np.linalg.norm(offset))
+    if t < spec.start_delay_s or dist <= spec.arrive_tol:
+        return np.zeros(2)
+    return spec.speed * offset / dist
+
+
+def run_scene(ctrl: Controller, scene: Scene, goal_tolerance: float = 0.15, desired: str = "measured") -> FidelityRun:
+    """The closed loop of one scene: controller at its dt, people and contacts every 10 ms. ``desired``: the
+    people's desired velocity in the ORCA model (eq. 4a), ``measured`` (the paper's example: the latest
+    measured velocity) or ``intent`` (each walker's velocity toward its waypoint: an oracle of intent)."""
     from services.world.crowd import Crowd, CrowdConfig
     from services.world.robot_base import BaseDisc, Footprint
 
@@ -150,6 +163,9 @@ def run_scene(ctrl: Controller, scene: Scene, goal_tolerance: float = 0.15) -> F
         now = crowd.positions()
         state = RobotStateInput(q=x[: robot.nq].copy(), nu=x[robot.nq:].copy())
         humans = [_human_state(now[j], prev[j], dt, None) for j in range(len(now))]
+        if desired == "intent":
+            humans = [replace(h, desired_velocity=intended_velocity(spec, now[j], k * dt))
+                      for j, (h, spec) in enumerate(zip(humans, scene.walkers))]
         out = ctrl.step(state, humans, [], tasks)
         steps[out.stats.fallback] = steps.get(out.stats.fallback, 0) + 1
         step_ms.append(out.stats.total_ms)
@@ -261,8 +277,8 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def run_all(robot_names, humans, seeds, methods, backend: str, cv_guard: int | None, progress=None
-            ) -> list[FidelityRun]:
+def run_all(robot_names, humans, seeds, methods, backend: str, cv_guard: int | None, progress=None,
+            desired: str = "measured") -> list[FidelityRun]:
     import robots
 
     runs: list[FidelityRun] = []
@@ -274,7 +290,7 @@ def run_all(robot_names, humans, seeds, methods, backend: str, cv_guard: int | N
                 scene = crossing_scene(robot, n, seed)
                 by_method = {}
                 for m in methods:
-                    by_method[m] = run_scene(controllers[m], scene)
+                    by_method[m] = run_scene(controllers[m], scene, desired=desired)
                     if progress is not None:
                         progress(by_method[m])
                 ref = by_method.get("cvmm")
@@ -294,6 +310,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default="sqp", help="solver backend (default sqp)")
     ap.add_argument("--cv-guard", type=int, default=0, metavar="STAGES",
                     help="the constant-velocity guard's stages (default 0: off, the paper's method; -1: auto)")
+    ap.add_argument("--desired", choices=("measured", "intent"), default="measured",
+                    help="the people's desired velocity in the ORCA model: measured (default, the paper's example) "
+                         "or intent (each walker's velocity toward its waypoint, an oracle)")
     ap.add_argument("--quick", action="store_true", help="one seed, 2 people (a smoke run)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
     args = ap.parse_args(argv)
@@ -311,13 +330,14 @@ def main(argv: list[str] | None = None) -> int:
         bar.update(1)
 
     t0 = time.time()
-    runs = run_all(args.robots, args.humans, args.seeds, args.methods, args.backend, guard, progress)
+    runs = run_all(args.robots, args.humans, args.seeds, args.methods, args.backend, guard, progress, args.desired)
     bar.close()
     summary = summarize(runs)
     print(format_summary(summary))
     args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "fidelity.json"
-    payload = {"backend": args.backend, "cv_guard": guard, "wall_s": round(time.time() - t0, 1),
+    path = args.out / ("fidelity.json" if args.desired == "measured" and guard == 0 else
+                       f"fidelity-{args.desired}-guard{'auto' if guard is None else guard}.json")
+    payload = {"backend": args.backend, "cv_guard": guard, "desired": args.desired, "wall_s": round(time.time() - t0, 1),
                "summary": summary,
                "runs": [{k: v for k, v in asdict(r).items() if k != "base_xy"} for r in runs]}
     path.write_text(json.dumps(payload, indent=1))

@@ -32,6 +32,15 @@ def _cost(robot, out, task, state):
     return task_cost_numeric(_errors(robot, out.plan, task, state), task.weights(robot))
 
 
+def _conflicting_tasks(robot, rng):
+    """A reachable EE target (the EE of a random nearby configuration) and a random base target that conflicts."""
+    q_goal = np.asarray(robot.home_q, dtype=float).copy()
+    q_goal[:3] = rng.uniform([-1, -1, -1], [1, 1, 1])
+    q_goal[3:] += rng.uniform(-0.5, 0.5, robot.nq - 3)
+    ee_task = EEPositionTask(target=np.asarray(robot.ee_position(q_goal)).ravel())
+    return ee_task, BasePositionTask(target=q_goal[:2] + rng.uniform(-1.0, 1.0, 2))
+
+
 def _solve(ctrl, state, tasks):
     ctrl.reset()
     out = ctrl.step(state, [], [], tasks)
@@ -44,12 +53,7 @@ def test_top_task_with_hierarchy_is_within_tolerance_of_solving_it_alone(ridgeba
     lex, _ = controllers
     rng = np.random.default_rng(seed)
     state = RobotStateInput(np.asarray(ridgeback.home_q, dtype=float), np.zeros(ridgeback.nv))
-    # a reachable EE target: the EE of a random nearby configuration; a random base target that conflicts
-    q_goal = np.asarray(ridgeback.home_q, dtype=float).copy()
-    q_goal[:3] = rng.uniform([-1, -1, -1], [1, 1, 1])
-    q_goal[3:] += rng.uniform(-0.5, 0.5, ridgeback.nq - 3)
-    ee_task = EEPositionTask(target=np.asarray(ridgeback.ee_position(q_goal)).ravel())
-    base_task = BasePositionTask(target=q_goal[:2] + rng.uniform(-1.0, 1.0, 2))
+    ee_task, base_task = _conflicting_tasks(ridgeback, rng)
 
     alone = _solve(lex, state, [ee_task])
     both = _solve(lex, state, [ee_task, base_task])
@@ -96,13 +100,8 @@ def test_zero_tolerance_is_the_hard_lexicographic_constraint(ridgeback, backend,
     cfg = ControllerConfig(robot="ridgeback_ur10", method="cvmm", N=N, max_humans=0, max_obstacles=0,
                            lex_tolerance=0.0, time_limit=30.0, backend=backend)
     ctrl = Controller(cfg, robot=ridgeback)
-    rng = np.random.default_rng(7)
     state = RobotStateInput(np.asarray(ridgeback.home_q, dtype=float), np.zeros(ridgeback.nv))
-    q_goal = np.asarray(ridgeback.home_q, dtype=float).copy()
-    q_goal[:3] = rng.uniform([-1, -1, -1], [1, 1, 1])
-    q_goal[3:] += rng.uniform(-0.5, 0.5, ridgeback.nq - 3)
-    ee_task = EEPositionTask(target=np.asarray(ridgeback.ee_position(q_goal)).ravel())
-    base_task = BasePositionTask(target=q_goal[:2] + rng.uniform(-1.0, 1.0, 2))
+    ee_task, base_task = _conflicting_tasks(ridgeback, np.random.default_rng(7))
     ctrl.reset()
     tasks = [ee_task, base_task]
     result = ctrl._solve(ctrl.hierarchy(tasks), cfg, state, [], np.zeros((0, 3)), tasks, StepStats())

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from schemas import WorldClock
-from services.runtime import Node, load_config, open_session
+from services.runtime import Node, load_config
 
 REPO = Path(__file__).resolve().parents[3]
 N = 300
@@ -38,15 +38,6 @@ with Node(load_config("flusher", {"connect": (endpoint,)}, env={}, robot_id="flu
         pub.put(WorldClock(stamp_ns=step, sim_time_ns=step, lockstep=False, step=step))
 print("published", n, flush=True)
 """
-
-
-@pytest.fixture
-def endpoint(free_port):
-    """An in-process Zenoh router on a free loopback port."""
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    router = open_session(load_config("router", {"listen": (ep,)}, env={}, mode="router"))
-    yield ep
-    router.close()
 
 
 @pytest.mark.parametrize("express", [True, False], ids=["express", "batched"])

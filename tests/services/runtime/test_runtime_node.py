@@ -28,15 +28,6 @@ def robot_state(stamp_ns: int = 1, **changes) -> RobotState:
 
 
 @pytest.fixture
-def endpoint(free_port):
-    """An in-process Zenoh router on a free loopback port."""
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    router = open_session(load_config("router", {"listen": (ep,)}, env={}, mode="router"))
-    yield ep
-    router.close()
-
-
-@pytest.fixture
 def make_node(endpoint):
     nodes: list[Node] = []
 
@@ -134,7 +125,8 @@ def test_rejected_logs_are_rate_limited(make_node, raw_publisher, caplog):
 
 def test_stale_and_future_stamps_are_rejected(make_node):
     talker = make_node("talker")
-    listener = make_node("listener", max_age_s=1.0, max_future_s=0.5)
+    # limits far above any delivery delay of a loaded machine (a 1 s limit failed under a load of 6 on 2 cores)
+    listener = make_node("listener", max_age_s=30.0, max_future_s=30.0)
     inbox = Inbox()
     listener.subscribe(RobotState, inbox)
     unchecked = Inbox()
@@ -142,8 +134,8 @@ def test_stale_and_future_stamps_are_rejected(make_node):
     publisher = talker.publisher(RobotState)
     assert publisher.wait_for_subscribers(10)
     now = time.time_ns()
-    publisher.put(robot_state(stamp_ns=now - 5 * NS_PER_S))
-    publisher.put(robot_state(stamp_ns=now + 5 * NS_PER_S))
+    publisher.put(robot_state(stamp_ns=now - 120 * NS_PER_S))
+    publisher.put(robot_state(stamp_ns=now + 120 * NS_PER_S))
     publisher.put(robot_state(stamp_ns=now))
     assert wait_for(lambda: len(unchecked) == 3 and len(inbox) == 1)
     assert inbox.items[0].stamp_ns == now
