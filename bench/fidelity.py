@@ -7,7 +7,8 @@ The robot crosses the room on a straight base path with its arm held (base task 
 people cross that path, timed to meet it, from alternating sides. They are RVO2 agents (``pyrvo``, through
 the world service's :class:`services.world.crowd.Crowd`: never the controller's own ORCA code) that avoid
 each other and the robot's base disc and arm footprint, as the world service's reactive walkers do, keeping
-Hall's intimate distance (0.45 m) clear rather than only their 0.3 m body (:data:`PERSONAL_RADIUS_M`). The
+Hall's intimate distance (0.45 m) clear rather than only their 0.3 m body (the world's
+:data:`~services.world.crowd.PERSONAL_SPACE_M`). The
 controller sees exact positions and finite-difference velocities, no Zenoh and no separation monitor (the
 paper's setting). Each method runs the same seeded scenes.
 
@@ -40,13 +41,6 @@ ROBOTS = ("ridgeback_ur10", "stretch3")
 METHODS = ("sm2ith", "cvmm", "react")
 IDENTICAL_M = 0.01
 CROWD_DT = 0.01
-PERSONAL_RADIUS_M = INTIMATE_SPACE
-"""The disc a simulated person keeps clear of others in RVO2: Hall's intimate distance (0.45 m from the centre;
-E. T. Hall, The Hidden Dimension, 1966), not the 0.3 m body cylinder that contacts are measured against. With the
-body radius alone RVO2 walkers walk into contact with a robot that cannot reciprocate (a Stretch 3 at 0.3 m/s),
-which no person does."""
-
-
 @dataclass(frozen=True)
 class Scene:
     robot: str
@@ -104,8 +98,7 @@ def crossing_scene(robot, n_humans: int, seed: int, angle_deg: float = 45.0) -> 
         delay = max(0.0, arrival - leg / speed)
         start, end = cross - leg * heading, cross + leg * heading
         walkers.append(WalkerSpec(f"h{j + 1}", start=tuple(map(float, start)), waypoints=(tuple(map(float, end)),),
-                                  kind="reactive", speed=speed, radius=PERSONAL_RADIUS_M, route="once",
-                                  start_delay_s=delay))
+                                  kind="reactive", speed=speed, route="once", start_delay_s=delay))
     return Scene(robot.name, n_humans, seed, length, cruise, tuple(walkers), duration=2.5 * length / cruise + 6.0)
 
 

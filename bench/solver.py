@@ -87,9 +87,10 @@ class BackendRun:
     times_ms: list = field(default_factory=list, repr=False)
 
 
-def make_controller(backend: str, robot, n_humans: int, N: int, sqp_options=None) -> Controller:
+def make_controller(backend: str, robot, n_humans: int, N: int, sqp_options=None, **changes) -> Controller:
+    """The benchmark's controller (the paper's method, the default configuration; ``changes``: config fields)."""
     cfg = ControllerConfig(robot=robot.name, max_humans=max(n_humans, 1), max_obstacles=0, N=N, backend=backend,
-                           step_budget=REALTIME_STEP_BUDGET_S)  # fmt: skip
+                           step_budget=REALTIME_STEP_BUDGET_S, **changes)  # fmt: skip
     if backend == "sqp" and sqp_options is not None:
         from sm2ith.backends.sqp import SqpBackend
 

@@ -180,12 +180,15 @@ class ControllerConfig:
     continuation). None (default) or >= N: the whole horizon, as in the paper. Fewer stages make the problem
     smaller (the human block is most of its variables); the cost in prediction quality is measured by
     ``python -m bench.solver --kkt-stages`` (human positions against the full block's over the horizon)."""
-    orca_arm_discs: int = 3
-    """Interactive methods: the humans' ORCA model (eq. 4) sees the robot as its base disc plus up to this many
-    discs covering the arm's planar extent (:mod:`sm2ith.footprint`, from the DT-CBF's spheres), so that no plan
-    relies on a person avoiding a part of the robot the model does not contain; each person's problem avoids
-    the disc nearest to that person at the step's start (overlapping discs all at once made the smoothed KKT
-    system ill-conditioned: IPOPT diverged). 0: the base disc only (SICNav's robot; the paper does not say)."""
+    orca_arm_discs: int | None = None
+    """Interactive methods: the humans' ORCA model (eq. 4) sees the robot as its base disc plus discs covering the
+    arm (:mod:`sm2ith.footprint`, from the DT-CBF's spheres), so that no plan relies on a person avoiding a part of
+    the robot the model does not contain; each person's problem avoids the disc nearest to that person at the
+    step's start (overlapping discs all at once made the smoothed KKT system ill-conditioned: IPOPT diverged).
+    None (default): one disc per arm sphere that can leave the base disc (exact: Ridgeback 10, Stretch 3 9);
+    K: at most K merged discs (larger than the spheres: with 3, people the model saw inside a merged disc were
+    predicted to escape it, and the Fig. 5 walker was let walk into the arm); 0: the base disc only (SICNav's
+    robot; the paper does not say)."""
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     detour: DetourConfig = field(default_factory=DetourConfig)
     """Going around people who stand still (and static obstacles) in the base task's way (``sm2ith.detour``)."""
@@ -221,8 +224,8 @@ class ControllerConfig:
         _check(self.max_plan_reuse >= 0, "max_plan_reuse", self.max_plan_reuse, "must be >= 0")
         _check(self.human_kkt_stages is None or (isinstance(self.human_kkt_stages, int) and self.human_kkt_stages >= 1),
                "human_kkt_stages", self.human_kkt_stages, "must be None or an integer >= 1")
-        _check(isinstance(self.orca_arm_discs, int) and self.orca_arm_discs >= 0, "orca_arm_discs",
-               self.orca_arm_discs, "must be an integer >= 0")
+        _check(self.orca_arm_discs is None or (isinstance(self.orca_arm_discs, int) and self.orca_arm_discs >= 0),
+               "orca_arm_discs", self.orca_arm_discs, "must be None or an integer >= 0")
         _check(self.human_warm_start in ("rollout", "shift"), "human_warm_start", self.human_warm_start,
                "must be 'rollout' or 'shift'")
 
@@ -238,6 +241,8 @@ class ControllerConfig:
             out.append(f"cv_guard={'auto' if self.safety.reaction_steps is None else self.safety.reaction_steps}")
         if self.method in ("sm2ith", "weighted") and self.orca_arm_discs == 0:
             out.append("orca_robot=base")
+        elif self.method in ("sm2ith", "weighted") and self.orca_arm_discs is not None:
+            out.append(f"orca_arm_discs={self.orca_arm_discs}")
         if self.method in ("sm2ith", "weighted") and self.kkt_stages() < self.N:
             out.append(f"kkt_stages={self.kkt_stages()}")
         if self.detour.enabled:

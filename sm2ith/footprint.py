@@ -9,12 +9,15 @@ prediction drives the arm into a person. So each human's ORCA problem gets one a
 
 - disc 0, the **base**: the smallest disc about the base spheres' box centre holding every base sphere
   (:func:`base_disc`), rigid in the base frame;
-- up to ``max_arm_discs`` **arm** discs, derived from the same collision spheres as the DT-CBF (5f). The
-  spheres that can leave the base disc (checked over ``samples`` configurations drawn uniformly within
-  the joint limits, plus home) are taken in chain order; consecutive ones are merged, cheapest merge
-  first (the smallest resulting radius), until at most ``max_arm_discs`` groups remain. A group's disc
-  is centred at the mean of its spheres' centres, projected onto the floor, with the radius that covers every projected sphere of the group: exact for spheres on one rigid link
-  (their distances are constant), otherwise the largest over the samples plus :data:`SAMPLED_MARGIN`.
+- the **arm** discs, derived from the same collision spheres as the DT-CBF (5f): by default one per arm
+  sphere that can leave the base disc (checked over ``samples`` configurations drawn uniformly within the
+  joint limits, plus home), its floor projection, exact. With ``max_arm_discs`` K, consecutive ones (in
+  chain order) are merged, cheapest merge first (the smallest resulting radius), until at most K remain; a
+  merged disc is centred at the mean of its spheres' centres, projected onto the floor, with the radius that
+  covers every projected sphere of the group: exact for spheres on one rigid link (their distances are
+  constant), otherwise the largest over the samples plus :data:`SAMPLED_MARGIN`. Merged discs are larger than
+  the arm: a person the model sees inside one is predicted to escape it (ORCA's collision case) while still
+  clear of the spheres, which is why the default keeps the spheres.
 
 In the MPC the arm discs sit where the measured configuration puts them relative to the base and move
 rigidly with the planned base motion (see :meth:`RobotFootprint.motion` for why). Humans are infinitely
@@ -147,29 +150,31 @@ def _cover_radius(centres: np.ndarray, radii: np.ndarray, group: list[int], rigi
 
 
 @functools.lru_cache(maxsize=16)
-def _footprint_cached(robot_name: str, max_arm_discs: int, samples: int, seed: int) -> RobotFootprint:
+def _footprint_cached(robot_name: str, max_arm_discs: int | None, samples: int, seed: int) -> RobotFootprint:
     import robots
 
     return build_footprint(robots.get_robot(robot_name), max_arm_discs, samples, seed)
 
 
-def robot_footprint_discs(robot, max_arm_discs: int = 3, samples: int = DEFAULT_SAMPLES,
+def robot_footprint_discs(robot, max_arm_discs: int | None = None, samples: int = DEFAULT_SAMPLES,
                           seed: int = 0) -> RobotFootprint:
-    """The robot's footprint (cached per robot name and settings)."""
+    """The robot's footprint (cached per robot name and settings); ``max_arm_discs`` None: one per arm sphere."""
     try:
         import robots
 
         if robots.get_robot(robot.name) is robot:
-            return _footprint_cached(robot.name, int(max_arm_discs), int(samples), int(seed))
+            return _footprint_cached(robot.name, max_arm_discs, int(samples), int(seed))
     except Exception:  # a robot model not in the registry: build it directly
         pass
     return build_footprint(robot, max_arm_discs, samples, seed)
 
 
-def build_footprint(robot, max_arm_discs: int = 3, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> RobotFootprint:
-    """Build the footprint of ``robot`` (see the module docstring); ``max_arm_discs = 0``: the base disc only."""
-    if not (isinstance(max_arm_discs, (int, np.integer)) and max_arm_discs >= 0):
-        raise ValueError(f"max_arm_discs must be an integer >= 0, got {max_arm_discs!r}")
+def build_footprint(robot, max_arm_discs: int | None = None, samples: int = DEFAULT_SAMPLES,
+                    seed: int = 0) -> RobotFootprint:
+    """Build the footprint of ``robot`` (see the module docstring); ``max_arm_discs`` None: a disc per arm sphere
+    that can leave the base disc, 0: the base disc only, K: at most K merged arm discs."""
+    if not (max_arm_discs is None or (isinstance(max_arm_discs, (int, np.integer)) and max_arm_discs >= 0)):
+        raise ValueError(f"max_arm_discs must be None or an integer >= 0, got {max_arm_discs!r}")
     centre, radius = base_disc(robot)
     base = FootprintDisc("base", radius, None)
     nb = int(robot.n_base_spheres)
@@ -189,7 +194,7 @@ def build_footprint(robot, max_arm_discs: int = 3, samples: int = DEFAULT_SAMPLE
     def radius_of(group: list[int]) -> float:
         return _cover_radius(centres, radii, group, rigid=len({links[i] for i in group}) == 1)
 
-    while len(groups) > max_arm_discs:
+    while max_arm_discs is not None and len(groups) > max_arm_discs:
         costs = [radius_of(groups[i] + groups[i + 1]) for i in range(len(groups) - 1)]
         best = int(np.argmin(costs))
         groups[best:best + 2] = [groups[best] + groups[best + 1]]

@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from schemas.mission import MissionEventKind
 from services.scene import scene_section
-from services.world.crowd import CircleObstacle, CrowdConfig, WalkerKind, WalkerSpec
+from services.world.crowd import PERSONAL_SPACE_M, CircleObstacle, CrowdConfig, WalkerKind, WalkerSpec
 
 Point2 = tuple[float, float]
 Point3 = tuple[float, float, float]
@@ -114,6 +114,9 @@ class CrowdSettings(_Section):
     time_horizon_obst: float = Field(default=1.0, gt=0)
     adversary_standoff: float = Field(default=0.0, ge=0)
     perturbation: float = Field(default=0.05, ge=0)
+    personal_space: float = Field(default=PERSONAL_SPACE_M, ge=0, le=2.0,
+                                  description="m a reacting walker keeps clear beyond its body (Hall: 0.45 m from "
+                                              "its centre); 0: the RVO2 body radius alone")
 
     def crowd_config(self, dt: float, seed: int) -> CrowdConfig:
         return CrowdConfig(dt=dt, seed=seed, **self.model_dump())

@@ -33,6 +33,12 @@ import numpy as np
 import pyrvo
 
 WalkerKind = Literal["scripted", "reactive", "adversarial"]
+#: What a reacting walker keeps clear of others beyond its 0.3 m body, m: up to Hall's intimate distance, 0.45 m from
+#: the centre (E. T. Hall, The Hidden Dimension, 1966). RVO2 agents of the body radius alone walk into contact with a
+#: robot that does not take its half of the avoidance (its agents' velocities are overwritten), which no person does:
+#: ``make run`` touched people 5 times (-0.011 m) with the plan's 0.1 m margin. Contacts are still measured against
+#: the body (the world's ground truth).
+PERSONAL_SPACE_M = 0.15
 #: An adversary within this of its standoff counts as having reached the robot (its block timer starts), m.
 ADVERSARY_REACHED_M = 0.05
 
@@ -94,6 +100,7 @@ class CrowdConfig:
     adversary_standoff: float = 0.0  # m: an adversary stops pushing this close to the robot's footprint
     perturbation: float = 0.05  # m/s: random nudge of a reacting walker's preferred velocity (breaks
     #                              the symmetric deadlocks of pure ORCA, as people do)
+    personal_space: float = PERSONAL_SPACE_M  # m kept clear beyond a reacting walker's body (see the constant)
     seed: int = 0
 
 
@@ -132,7 +139,7 @@ class Crowd:
         for spec in self.walkers:
             agent = self._sim.add_agent(
                 tuple(map(float, spec.start)), c.neighbor_dist, neighbours, c.time_horizon, c.time_horizon_obst,
-                spec.radius, 1.5 * spec.speed, (0.0, 0.0),
+                spec.radius + (c.personal_space if spec.reacts else 0.0), 1.5 * spec.speed, (0.0, 0.0),
             )
             holding = spec.route == "on_event"  # stands at its start until the first release
             self._walkers.append(_Walker(spec, agent, target=-1 if holding else 0, wait_s=spec.start_delay_s,

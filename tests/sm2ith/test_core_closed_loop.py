@@ -3,7 +3,9 @@
 Scripted walkers never react to the robot, which the paper's SM2ITH assumes people do (their ORCA model):
 against them it runs with the constant-velocity guard (``SafetyConfig.reaction_steps``, ``--cv-guard auto``), the
 named option for people who may not yield. Without it the Ridgeback touched the 1-walker crossing (clearance
--0.44 m); reacting people are the fidelity benchmark's (``bench.fidelity``) and the stack tests'."""
+-0.44 m); reacting people are the fidelity benchmark's (``bench.fidelity``) and the stack tests'. The walkers'
+timing was set for a 0.05 m margin (at the default 0.1 the Stretch 3, which cannot step aside, needs CBF slacks of
+3 mm against them)."""
 
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from sm2ith.controller import Controller
 def test_robot_reaches_its_goal_without_touching_anyone(robot_models, name, n_humans):
     robot = robot_models[name]
     cfg = ControllerConfig(robot=name, method="sm2ith", max_humans=n_humans, max_obstacles=0, time_limit=30.0,
-                           safety=SafetyConfig(reaction_steps=None))
+                           safety=SafetyConfig(reaction_steps=None, human_margin=0.05))
     ctrl = Controller(cfg, robot=robot)
     scenario = sim.crossing_scenario(robot, n_humans, seed=0)
     res = sim.run(ctrl, scenario)

@@ -10,7 +10,7 @@ from sm2ith import sim
 from sm2ith.backends import available_backends, get_backend
 from sm2ith.backends.reduced import ReducedNlp, StructureError
 from sm2ith.backends.sqp import SqpBackend, SqpOptions, SqpResult
-from sm2ith.config import ControllerConfig
+from sm2ith.config import ControllerConfig, SafetyConfig
 from sm2ith.controller import Controller
 from sm2ith.formulation import build_level
 from sm2ith.humans import HumanState
@@ -19,10 +19,17 @@ from sm2ith.state import RobotStateInput
 N = 10
 
 
+#: The problem these tests measured the SQP's machinery on (iteration counts, agreement with IPOPT, slack lifts):
+#: the formulation as it was before the paper's defaults (the constant-velocity guard, a 0.05 m margin, a 0.01 m
+#: lexicographic band, the base-only ORCA robot). The backend, not the method's defaults, is under test here;
+#: tests/sm2ith/test_core_* and bench.fidelity run the defaults.
+MEASURED_ON = dict(safety=SafetyConfig(reaction_steps=None, human_margin=0.05), lex_tolerance=0.01, orca_arm_discs=0)
+
+
 def _config(n_humans: int, backend: str = "ipopt") -> ControllerConfig:
     # a generous wall-time limit: these tests check convergence and correctness, never speed
     return ControllerConfig(robot="ridgeback_ur10", max_humans=n_humans, max_obstacles=1, N=N, backend=backend,
-                            time_limit=60.0)
+                            time_limit=60.0, **MEASURED_ON)
 
 
 def _scene(robot, n_humans: int, seed: int):

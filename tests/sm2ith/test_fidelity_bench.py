@@ -21,7 +21,7 @@ def test_the_people_cross_the_robots_path_timed_to_meet_it(ridgeback, stretch):
             (end,) = w.waypoints
             assert np.sign(end[1]) == -np.sign(w.start[1])  # across the path
             assert end[0] < w.start[0]  # and toward the robot (45 degrees by default)
-            assert w.radius == pytest.approx(bf.PERSONAL_RADIUS_M)
+            assert w.radius == pytest.approx(0.3)  # the body; RVO2 adds the world's personal space
     assert bf.crossing_scene(ridgeback, 2, 0) == bf.crossing_scene(ridgeback, 2, 0)  # seeded
 
 

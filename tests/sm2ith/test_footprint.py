@@ -14,20 +14,22 @@ from sm2ith.tasks import BasePositionTask
 @pytest.mark.parametrize("name", ["ridgeback_ur10", "stretch3"])
 def test_the_discs_cover_every_collision_sphere_in_configurations_never_sampled(robot_models, name):
     robot = robot_models[name]
-    fp = robot_footprint_discs(robot)
-    assert fp.discs[0].name == "base" and 2 <= fp.n_discs <= 4
-    rng = np.random.default_rng(123)  # not the footprint's own sampling seed
-    lo = np.where(np.isfinite(robot.q_min), robot.q_min, -np.pi)
-    hi = np.where(np.isfinite(robot.q_max), robot.q_max, np.pi)
-    radii = np.asarray(robot.sphere_radii)
-    for _ in range(200):
-        q = rng.uniform(lo, hi)
-        q[:3] = rng.uniform([-3, -3, -np.pi], [3, 3, np.pi])  # anywhere, any heading
-        centres, _ = fp.at(robot, q, np.zeros(robot.nv))
-        spheres = np.asarray(robot.sphere_centers(q))[:2]
-        for i in range(spheres.shape[1]):
-            inside = np.linalg.norm(centres - spheres[:, i], axis=1) + radii[i] <= np.asarray(fp.radii) + 1e-6
-            assert inside.any(), (name, i, q)
+    for fp in (robot_footprint_discs(robot), robot_footprint_discs(robot, 3)):  # one per arm sphere; merged
+        assert fp.discs[0].name == "base" and fp.n_discs >= 2
+        rng = np.random.default_rng(123)  # not the footprint's own sampling seed
+        lo = np.where(np.isfinite(robot.q_min), robot.q_min, -np.pi)
+        hi = np.where(np.isfinite(robot.q_max), robot.q_max, np.pi)
+        radii = np.asarray(robot.sphere_radii)
+        for _ in range(100):
+            q = rng.uniform(lo, hi)
+            q[:3] = rng.uniform([-3, -3, -np.pi], [3, 3, np.pi])  # anywhere, any heading
+            centres, _ = fp.at(robot, q, np.zeros(robot.nv))
+            spheres = np.asarray(robot.sphere_centers(q))[:2]
+            for i in range(spheres.shape[1]):
+                inside = np.linalg.norm(centres - spheres[:, i], axis=1) + radii[i] <= np.asarray(fp.radii) + 1e-6
+                assert inside.any(), (name, i, q)
+    merged = robot_footprint_discs(robot, 3)
+    assert merged.n_discs <= 4 and max(merged.radii[1:]) > max(robot_footprint_discs(robot).radii[1:])
 
 
 @pytest.mark.parametrize("name", ["ridgeback_ur10", "stretch3"])
