@@ -92,8 +92,11 @@ def robot_footprint(robot) -> tuple[np.ndarray, float]:
 
 
 def orca_footprint(robot, config: ControllerConfig) -> RobotFootprint:
-    """The robot as the humans' ORCA model sees it: the base disc and ``config.orca_arm_discs`` arm discs."""
-    return robot_footprint_discs(robot, config.orca_arm_discs)
+    """The robot as the humans' ORCA model sees it: the base disc and the arm discs (``config.orca_arm_discs``)
+    for the interactive methods; the base disc alone for the fixed predictions (no ORCA model to see the arm:
+    building the unused discs made a react controller's solvers 1.4x slower to build)."""
+    interactive = config.method in ("sm2ith", "weighted")
+    return robot_footprint_discs(robot, config.orca_arm_discs if interactive else 0)
 
 
 def exact_first_reaction(robot, config: ControllerConfig, q, nu, humans, obstacles=()) -> np.ndarray:
