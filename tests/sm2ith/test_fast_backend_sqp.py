@@ -288,7 +288,7 @@ def test_a_trial_left_outside_the_band_by_its_cbf_rows_is_accepted_with_its_slac
 
     def level_solver(lift: bool):
         ctrl = bs.make_controller("sqp", ridgeback, 3, N, SqpOptions(
-            fallback="none", max_iter=30, step_budget=None, lift_trial_slacks=lift))
+            fallback="none", max_iter=30, step_budget=None, lift_trial_slacks=lift), **MEASURED_ON)
         return ctrl, ctrl.hierarchy(sc.tasks)
 
     sc = bs.scenario(ridgeback, 3, 0)
