@@ -86,7 +86,8 @@ class Controller:
         self._traj = TrajectoryTools(r, c)
         self._ee_traj = r.ee_position.map(c.N + 1)
         self._base_traj = r.base_pose.map(c.N + 1)
-        self._footprint = _footprint_function(r, c)
+        self._orca_footprint = orca_footprint(r, c)
+        self._footprint = _footprint_function(r, self._orca_footprint, c.N)
         self._footprint_radius = robot_footprint(r)[1]
         self._memory: _Memory | None = None
         self._reuse = 0
@@ -225,10 +226,11 @@ class Controller:
         Several overlapping discs give a person nearly parallel half-planes, which makes the smoothed KKT
         system ill-conditioned (IPOPT's first step from a feasible warm start measured 2.5e3 long, then
         100 iterations without converging); the nearest part is the one a person steps around."""
-        centres = np.asarray(self._footprint(np.tile(x0[:, None], (1, self.config.N + 1)))[0])[:, 0].reshape(-1, 2)
+        fp, nq = self._orca_footprint, self.robot.nq
+        centres, _ = fp.at(self.robot, x0[:nq], x0[nq:])
         p0 = np.asarray(values[block.names["p0"]], dtype=float).reshape(2, -1).T
-        mask = np.zeros((len(block.robot_radii), p0.shape[0]))
-        mask[orca_footprint(self.robot, self.config).nearest(centres, p0), np.arange(p0.shape[0])] = 1.0
+        mask = np.zeros((fp.n_discs, p0.shape[0]))
+        mask[fp.nearest(centres, p0), np.arange(p0.shape[0])] = 1.0
         return mask
 
     def _obstacle_values(self, humans: list, obst: np.ndarray) -> dict[str, np.ndarray]:
@@ -379,10 +381,9 @@ class Controller:
         return self._make_plan(X, u, pred, zeros_v, h, len(humans), obst.shape[0]), "braking"
 
 
-def _footprint_function(robot, config: ControllerConfig) -> ca.Function:
+def _footprint_function(robot, fp, N: int) -> ca.Function:
     """States nx x (N+1) -> (the footprint discs' centres 2R x (N+1), planar velocities 2R x (N+1)), as the
     human block sees the robot (the arm discs placed by the first column's configuration)."""
-    X = ca.SX.sym("X", robot.nx, config.N + 1)
-    fp = orca_footprint(robot, config)
-    motion = [fp.motion(robot, X[: robot.nq, k], X[robot.nq:, k], X[: robot.nq, 0]) for k in range(config.N + 1)]
+    X = ca.SX.sym("X", robot.nx, N + 1)
+    motion = [fp.motion(robot, X[: robot.nq, k], X[robot.nq:, k], X[: robot.nq, 0]) for k in range(N + 1)]
     return ca.Function("footprint", [X], [ca.horzcat(*[m[0] for m in motion]), ca.horzcat(*[m[1] for m in motion])])

@@ -90,8 +90,7 @@ class RobotFootprint:
 
     def at(self, robot, q, nu) -> tuple[np.ndarray, np.ndarray]:
         """Numeric (R×2 centres, R×2 velocities) of the discs at ``(q, ν)``, the arm placed by ``q`` itself."""
-        qs, nus = ca.SX.sym("q", robot.nq), ca.SX.sym("nu", robot.nv)
-        pos, vel = ca.Function("discs", [qs, nus], [*self.motion(robot, qs, nus, qs)])(q, nu)
+        pos, vel = _discs_function(self, robot)(q, nu)
         return np.asarray(pos).reshape(-1, 2), np.asarray(vel).reshape(-1, 2)
 
     def nearest(self, centres: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -102,6 +101,13 @@ class RobotFootprint:
 
     def describe(self) -> str:
         return ", ".join(f"{d.name} r {d.radius:.2f} m" for d in self.discs)
+
+
+@functools.lru_cache(maxsize=16)
+def _discs_function(footprint: RobotFootprint, robot) -> ca.Function:
+    """(q, ν) -> the discs' stacked centres and velocities, built once per footprint and robot."""
+    qs, nus = ca.SX.sym("q", robot.nq), ca.SX.sym("nu", robot.nv)
+    return ca.Function("discs", [qs, nus], [*footprint.motion(robot, qs, nus, qs)])
 
 
 def base_motion(robot, q, nu, centre) -> tuple[ca.SX, ca.SX]:

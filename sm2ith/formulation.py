@@ -14,9 +14,10 @@ With ``config.human_kkt_stages = K < N`` the ORCA-KKT block covers stages 0..K-1
 carry on at their last ORCA velocity (constant-velocity continuation), positions being expressions, not
 variables, after stage K.
 
-The humans see the whole robot (:func:`orca_footprint`, :mod:`sm2ith.footprint`): its base disc and up to
-``config.orca_arm_discs`` discs covering the arm's planar extent, derived from the DT-CBF's spheres, each
-moving with the planned whole-body motion (0 arm discs: the base disc alone, SICNav's robot). The DT-CBF takes every robot sphere against every human cylinder (radius +
+The humans see the whole robot (:func:`orca_footprint`, :mod:`sm2ith.footprint`): its base disc and a disc per
+arm sphere of the DT-CBF that can leave it (``config.orca_arm_discs``: K merged discs, or 0: the base disc alone,
+SICNav's robot), placed where the measured configuration puts them and moving with the planned base; each human
+avoids the disc nearest to it (the ``hum_robot_on`` mask). The DT-CBF takes every robot sphere against every human cylinder (radius +
 ``human_margin``, optional height) and every static obstacle; ``h`` uses a smooth lower bound of the
 distance.
 
