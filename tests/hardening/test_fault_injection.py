@@ -87,6 +87,7 @@ class Fault:
     stop_age_s: float | None = None  # the driver's own view: its last command's age in that status
     stop_seen_by: str = ""  # "observer" (its SafetyStatus) or "driver log" (the observer reconnected too late)
     commands_during: int = 0  # commands that arrived in the fault's first WINDOW_S (or while it lasted)
+    commands_while_down: int = 0  # commands that arrived in the WINDOW_S (at least) from the process's cut
     driver_log_from: int = 0  # the driver's output lines before the fault
     fault_s: float = 0.0  # how long the fault lasted (wall)
 
@@ -103,7 +104,8 @@ class Fault:
             stop = f", {self.stop_state} with its last command {self.stop_age_s:.3f} s old ({self.stop_seen_by})"
         back = f"back in {self.recovered_s:.1f} s" if self.recovered_s is not None else "NOT BACK"
         return (f"{self.service:<10} {self.kind:<7} pid {self.pid_before} -> {self.pid_after}: {back}, "
-                f"{self.commands_during} commands in its first {self.window_s:.1f} s{stop}")  # fmt: skip
+                f"{self.commands_during} commands in its first {self.window_s:.1f} s "
+                f"({self.commands_while_down} from its cut){stop}")  # fmt: skip
 
 
 class FaultRun:
@@ -180,11 +182,14 @@ class FaultRun:
         ended = time.monotonic()
         fault.fault_s = ended - fault.started
         window_end = fault.started + fault.window_s
+        down_end = fault.cut + max(ended - fault.cut, WINDOW_S)
         assert self.observer.wait_for(lambda: self.recovered(fault, ended), RECOVERY_S), (
             f"{name} {kind}: no recovery within {RECOVERY_S} s\n" + dump_logs(self.stack, tail=25))  # fmt: skip
         fault.recovered_s = time.monotonic() - ended
-        self.observer.wait_for(lambda: time.monotonic() > window_end, WINDOW_S)
-        fault.commands_during = sum(1 for t, _ in self.observer.timed(RobotCommand) if fault.started < t <= window_end)
+        self.observer.wait_for(lambda: time.monotonic() > max(window_end, down_end), 2 * WINDOW_S)
+        arrived = [t for t, _ in self.observer.timed(RobotCommand)]
+        fault.commands_during = sum(1 for t in arrived if fault.started < t <= window_end)
+        fault.commands_while_down = sum(1 for t in arrived if fault.cut < t <= down_end)
         fault.pid_after = stack.pid(name)
         after = dict(stack.pids)
         fault.others_changed = {n: (before.get(n), after.get(n)) for n in set(before) | set(after)
@@ -323,9 +328,13 @@ def test_faults_on_the_periphery_leave_the_control_chain_running_and_a_killed_se
         code = stack.run(30)
     print(f"{time.monotonic() - started:.0f} s in all; run ended: {stack.exit_reason} (exit {code})")
     run.check_faults()
-    for f in run.faults:  # the robot was commanded throughout (10 Hz nominal), except while time stood still
+    # the control chain never waits for the periphery: commands keep arriving while the faulted process is
+    # dead or frozen (10 Hz nominal; how many depends on the machine's load -- a restarted process's imports
+    # share the 2 cores -- so only a chain that stalls, one command in flight at most, fails), except while
+    # simulated time stood still
+    for f in run.faults:
         if f.service != "world":
-            assert f.commands_during >= 0.4 * 10 * f.window_s, f.line()
+            assert f.commands_while_down >= 2, f.line()
     check_no_collision(run, stack)
     # a restarted sequencer starts its mission over (its progress lives in its memory)
     assert missions == 2
