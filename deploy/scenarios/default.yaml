@@ -28,6 +28,7 @@ vars:
   MAX_HUMANS: "2"        # people the controller plans with (nearest first)
   HUMAN_MARGIN: "0.1"    # m the plan's DT-CBF keeps beyond a person's cylinder: the tracker's 99 % position bound
                          # (the controller's default); the driver's separation monitor keeps its own distances
+  MONITOR: "on"          # the driver's ISO/TS 15066 separation monitor (off: the paper's setting, no such layer)
   CV_GUARD: "0"          # the constant-velocity guard's stages (not in the paper; 0: off, auto: stopping time + 1)
   GRACE_S: "30"          # lockstep: wall seconds the world waits for an answer before advancing degraded
   STEPS: "0"             # stop the world after this many control periods (0: no limit)
@@ -60,7 +61,7 @@ services:
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: driver
     module: services.driver
-    args: [--scene, "${SCENE}"]
+    args: [--scene, "${SCENE}", --safety-monitor, "${MONITOR}"]
     depends_on: [router]
   - name: tracker
     module: services.tracker

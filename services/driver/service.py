@@ -74,7 +74,7 @@ def resolve_robot(args: argparse.Namespace) -> tuple[str, np.ndarray]:
 
 def make_monitor(args: argparse.Namespace, model) -> SafetyMonitor | None:
     """The speed-and-separation monitor the options ask for (None with ``--no-safety-monitor``)."""
-    if args.no_safety_monitor:
+    if args.no_safety_monitor or args.safety_monitor == "off":
         return None
     try:
         params = SeparationParameters(**{field: getattr(args, opt) for opt, field in MONITOR_OPTIONS.items()})
@@ -229,7 +229,7 @@ def drive(node: Node, args: argparse.Namespace) -> int:
         node.subscribe(HumanDetections, service.on_detections, max_age_s=None, max_future_s=None)
         node.log.info("separation monitor on: %s", monitor.params)
     else:
-        node.log.warning("separation monitor OFF (--no-safety-monitor): humans are not monitored by the driver")
+        node.log.warning("separation monitor OFF (--safety-monitor off): humans are not monitored by the driver")
     if follow_world:
         node.subscribe(WorldClock, service.on_world_clock, max_age_s=None, max_future_s=None)
         node.subscribe(WorldGroundTruth, service.on_ground_truth, max_age_s=None, max_future_s=None)
@@ -287,6 +287,9 @@ def add_monitor_options(parser: argparse.ArgumentParser) -> None:
         "safety monitor", "speed and separation monitoring (ISO/TS 15066): slows or stops a command's approach "
         "to a human closer than the protective separation distance; see services/driver/safety_monitor.py")
     mon.add_argument("--no-safety-monitor", action="store_true", help="do not monitor humans (on by default)")
+    mon.add_argument("--safety-monitor", choices=("on", "off"), default="on",
+                     help="the same as a value (scenario files: MONITOR=off is the paper's setting, which had no "
+                          "such layer); off with either option")
     specs = [
         ("safety_human_speed", "m/s", "human speed v_h where it is not monitored (ISO 13855 walking speed)"),
         ("safety_reaction_s", "s", "reaction time T_r, besides the age of the human data"),

@@ -579,6 +579,8 @@ def test_cli_builds_the_monitor_with_its_parameters_or_none():
     monitor = make_monitor(args, STRETCH)
     assert monitor.params == SeparationParameters(human_speed=2.0, intrusion_m=0.0)
     assert make_monitor(build_parser().parse_args(["--no-safety-monitor"]), STRETCH) is None
+    assert make_monitor(build_parser().parse_args(["--safety-monitor", "off"]), STRETCH) is None
+    assert make_monitor(build_parser().parse_args(["--safety-monitor", "on"]), STRETCH) is not None
     assert make_monitor(build_parser().parse_args([]), STRETCH).params == SeparationParameters()
     args = build_parser().parse_args(["--safety-track-fresh-s", "0.1"])
     assert make_monitor(args, STRETCH).params.track_fresh_s == 0.1
