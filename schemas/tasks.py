@@ -71,6 +71,13 @@ class BaseLineTask(_TaskBase):
     start: Vec2
     goal: Vec2
     cruise_speed: PositiveFloat = Field(description="m/s")
+    timed_from_ns: int | None = Field(
+        default=None, ge=0,
+        description="Time-indexed: the reference point leaves start at this stamp (the robot state's clock, ns) "
+                    "and moves on at cruise_speed whatever the base does, so a base held back falls behind it "
+                    "(a path-following task). None: the point starts each step at the base's projection onto "
+                    "the line (HTMPC's base path task: a base held back is never pulled after a reference "
+                    "that ran away)")
 
     @model_validator(mode="after")
     def _has_direction(self) -> BaseLineTask:

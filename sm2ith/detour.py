@@ -130,7 +130,8 @@ def apply_detour(tasks: Sequence[Task], base: np.ndarray, detour: Detour) -> lis
         if isinstance(t, BasePositionTask):
             t = dataclasses.replace(t, target=w)
         elif isinstance(t, BasePathTask):
-            t = dataclasses.replace(t, start=tuple(float(v) for v in np.asarray(base, float)[:2]), goal=w)
+            t = dataclasses.replace(t, start=tuple(float(v) for v in np.asarray(base, float)[:2]), goal=w,
+                                    reference_progress=None)  # the detour leg is no timed path
         out.append(t)
     return out
 

@@ -13,7 +13,7 @@ Errors are evaluated per stage as a CasADi function ``(q, nu, ref) -> e`` of siz
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar, Literal, Sequence
 
 import casadi as ca
@@ -204,7 +204,10 @@ class BasePathTask(Task):
 
     The point starts, each step, at the projection of the base onto the segment and advances by
     ``cruise_speed * dt`` per stage, stopping at ``goal`` (as in HTMPC's base path task): a robot held
-    back by humans is never pulled towards a reference that ran away.
+    back by humans is never pulled towards a reference that ran away. With ``reference_progress`` (the
+    arc length of the stage-0 point, set each step by the caller: a time-indexed path, see
+    :func:`time_indexed`) it starts there instead, so a robot held back falls behind its reference and
+    its error grows, as a path-following task's does.
 
     ``heading_weight > 0`` adds two components ``(cos yaw - cos th, sin yaw - sin th)`` towards the line's
     direction ``th`` (weighted by it): a differential-drive base otherwise may end up across the line,
@@ -215,12 +218,17 @@ class BasePathTask(Task):
     goal: ArrayLike = (1.0, 0.0)
     cruise_speed: float = 0.5
     heading_weight: float = 0.0
+    reference_progress: float | None = None
+    """Arc length of the stage-0 reference point (None: the base's projection onto the segment)."""
 
     kind: ClassVar[str] = "base_path"
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.cruise_speed) and self.cruise_speed > 0):
             raise ValueError(f"BasePathTask.cruise_speed = {self.cruise_speed!r}: must be > 0")
+        if self.reference_progress is not None and not (np.isfinite(self.reference_progress)
+                                                        and self.reference_progress >= 0):
+            raise ValueError(f"BasePathTask.reference_progress = {self.reference_progress!r}: must be >= 0")
         if not (np.isfinite(self.heading_weight) and self.heading_weight >= 0):
             raise ValueError(f"BasePathTask.heading_weight = {self.heading_weight!r}: must be >= 0")
 
@@ -256,7 +264,10 @@ class BasePathTask(Task):
 
     def references(self, robot, state, N, dt):
         a, d, length = self._segment()
-        s0 = self.progress(np.asarray(state.q)[:2])
+        if self.reference_progress is None:
+            s0 = self.progress(np.asarray(state.q)[:2])
+        else:
+            s0 = min(float(self.reference_progress), length)
         s = np.minimum(s0 + self.cruise_speed * dt * np.arange(N + 1), length)
         refs = a.reshape(2, 1) + d.reshape(2, 1) * s.reshape(1, -1)
         if self.with_heading:
@@ -299,6 +310,12 @@ class ArmPostureTask(Task):
 
     def describe(self) -> str:
         return "posture"
+
+
+def time_indexed(task: BasePathTask, elapsed_s: float) -> BasePathTask:
+    """``task`` with its reference ``cruise_speed * elapsed_s`` along the line (at least 0: a line that
+    starts later waits at its start)."""
+    return replace(task, reference_progress=max(0.0, float(task.cruise_speed) * float(elapsed_s)))
 
 
 TASK_TYPES: dict[str, type[Task]] = {

@@ -26,7 +26,7 @@ from schemas.tasks import EEPositionTask as EEPositionSpec
 from sm2ith.config import ValidationConfig
 from sm2ith.humans import HumanState
 from sm2ith.state import ControllerOutput, RobotStateInput
-from sm2ith.tasks import ArmPostureTask, BasePathTask, BasePositionTask, EEPositionTask, Task
+from sm2ith.tasks import ArmPostureTask, BasePathTask, BasePositionTask, EEPositionTask, Task, time_indexed
 from sm2ith.validation import InvalidInput, validate_humans, validate_obstacles, validate_robot_state, validate_tasks
 
 #: Track statuses the controller avoids (a lost track is a person the mocap missed: still there).
@@ -161,6 +161,14 @@ def tasks_input(msg: TaskHierarchy, robot, validation: ValidationConfig | None =
         return validate_tasks(robot, tasks, validation or ValidationConfig())
     except InvalidInput as exc:
         raise _from_core("tasks", exc) from None
+
+
+def at_time(tasks: Sequence[Task], msg: TaskHierarchy, stamp_ns: int) -> list[Task]:
+    """``tasks`` (from ``msg``) for a step at ``stamp_ns``: time-indexed base lines (``timed_from_ns``) get their
+    reference point where the clock puts it."""
+    return [time_indexed(task, (stamp_ns - spec.timed_from_ns) * 1e-9)
+            if isinstance(spec, BaseLineSpec) and spec.timed_from_ns is not None and isinstance(task, BasePathTask)
+            else task for task, spec in zip(tasks, msg.levels)]  # fmt: skip
 
 
 def task_structure(tasks: Sequence[Task]) -> tuple:

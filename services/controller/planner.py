@@ -23,7 +23,7 @@ import robots
 from schemas import HumanPredictions, HumanTracks, RobotCommand, RobotState, StaticObstacles, TaskHierarchy
 from schemas import Plan as PlanMessage
 from services.controller.convert import (
-    InputRejected, braking_command, command_message, humans_input, obstacles_input, plan_message,
+    InputRejected, at_time, braking_command, command_message, humans_input, obstacles_input, plan_message,
     robot_state_input, tasks_input,
 )  # fmt: skip
 from sm2ith.config import ControllerConfig
@@ -158,7 +158,7 @@ class Planner:
             obstacles = obstacles_input(inputs.obstacles, c.validation)
             if inputs.hierarchy is None:
                 return self.hold(inputs.state, stamp_ns, "no task hierarchy yet", source)
-            tasks = self._tasks_for(inputs.hierarchy)
+            tasks = at_time(self._tasks_for(inputs.hierarchy), inputs.hierarchy, inputs.state.stamp_ns)
         except InputRejected as exc:
             self.counters.rejected += 1
             return self.hold(inputs.state, stamp_ns, f"input rejected: {exc}", source)

@@ -70,6 +70,11 @@ class BasePositionLevel(BasePositionTask):
 class BaseLineLevel(BaseLineTask):
     start: Vec2 | Literal["here", "start"] = "here"  # type: ignore[assignment]
     goal: Vec2 | ObjectRef | Literal["start"]  # type: ignore[assignment]
+    timed_from_ns: None = Field(default=None, exclude=True)  # type: ignore[assignment]  # set by time_indexed
+    time_indexed: bool = Field(
+        default=False, description="the reference point leaves the line's start when the phase starts and moves "
+                                   "on at cruise_speed whatever the base does (a path-following task: a base held "
+                                   "back falls behind); false: it restarts at the base's projection (HTMPC)")
 
 
 class ArmPostureLevel(ArmPostureTask):
@@ -165,6 +170,7 @@ class CarryPreset(_Preset):
     cruise_speed: PositiveFloat | None = None
     ee_target: Vec3 | None = Field(default=None, description="EE in the base frame (default: per robot)")
     goal_tolerance: PositiveFloat | None = None
+    time_indexed: bool = Field(default=False, description="the base line as a time-indexed path (BaseLineLevel)")
     ee_slack: NonNegativeFloat | None = Field(
         default=None, description="lexicographic slack of the EE level, m per axis and stage (default: the "
                                   "schema's, 0: the hard constraint (2c)); how far a lower level may move the EE "
@@ -174,7 +180,8 @@ class CarryPreset(_Preset):
         d = self.defaults(robot)
         ee = EELevel(name=self.kind, target=self.ee_target or d.carry_ee_base, frame="base",
                      **({"tolerance": self.ee_slack} if self.ee_slack is not None else {}))
-        line = BaseLineLevel(name="to_goal", start="here", goal=self.goal, cruise_speed=self.cruise_speed or d.cruise_speed)
+        line = BaseLineLevel(name="to_goal", start="here", goal=self.goal, cruise_speed=self.cruise_speed or d.cruise_speed,
+                             time_indexed=self.time_indexed)
         levels = [ee, line] if self.kind == "banner" else [line, ee]
         return [Phase(name="carry", levels=levels, complete_when={"to_goal": self.goal_tolerance or d.base_tolerance},
                       hold_s=self.hold_s, event="done", timeout_s=self.timeout(robot))]  # fmt: skip

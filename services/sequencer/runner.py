@@ -74,6 +74,7 @@ class _Context:
     phase_start_xy: tuple[float, float]
     objects: dict[str, list[float]]
     home_arm: list[float]
+    phase_start_ns: int = 0
     line_starts: dict[str, list[float]] = field(default_factory=dict)  # re-anchored base lines, by level label
 
 
@@ -101,7 +102,8 @@ def resolve_level(level, ctx: _Context) -> TaskSpec:
         start = ctx.line_starts.get(level.label) or _point(level.start, ctx, 2)
         goal = _point(level.goal, ctx, 2)
         try:
-            return BaseLineTask(**common, start=start, goal=goal, cruise_speed=level.cruise_speed)
+            return BaseLineTask(**common, start=start, goal=goal, cruise_speed=level.cruise_speed,
+                                timed_from_ns=ctx.phase_start_ns if level.time_indexed else None)
         except ValueError:  # already at the goal: the line has no direction, hold the position instead
             return BasePositionTask(**common, target=goal)
     if isinstance(level, ArmPostureLevel):
@@ -178,7 +180,8 @@ class MissionRunner:
 
     def _context(self) -> _Context:
         return _Context(self._start_xy or (0.0, 0.0), self._phase_start_xy, self.objects,
-                        [float(v) for v in self.robot.home_q[3:]], dict(self._line_starts))  # fmt: skip
+                        [float(v) for v in self.robot.home_q[3:]], self.phase_start_ns,
+                        dict(self._line_starts))  # fmt: skip
 
     def _enter(self, index: int, t_ns: int) -> None:
         self.index = index

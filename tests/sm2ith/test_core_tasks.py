@@ -14,6 +14,7 @@ from sm2ith.tasks import (
     EEPositionTask,
     task_cost,
     task_cost_numeric,
+    time_indexed,
 )
 
 
@@ -51,6 +52,25 @@ def test_base_path_reference_moves_at_cruise_speed_from_the_projection_and_stops
     np.testing.assert_allclose(refs[0, -1], 2.0)  # clipped at the goal
     assert task.is_satisfied(ridgeback, RobotStateInput(q, np.zeros(ridgeback.nv)), 0.2)
     assert not task.is_satisfied(ridgeback, RobotStateInput(q, np.zeros(ridgeback.nv)), 0.05)
+
+
+def test_a_time_indexed_base_path_runs_ahead_of_a_base_held_back(ridgeback):
+    # the base has not moved for 4 s: the projection-based reference waits for it, the timed one is 2 m on
+    task = BasePathTask(start=(0.0, 0.0), goal=(3.0, 0.0), cruise_speed=0.5)
+    q = np.asarray(ridgeback.home_q, dtype=float).copy()
+    q[:3] = (0.0, 0.0, 0.0)
+    held = RobotStateInput(q, np.zeros(ridgeback.nv))
+    timed = time_indexed(task, 4.0)
+    assert timed.structure() == task.structure()  # the same solver: only the references change
+    np.testing.assert_allclose(task.references(ridgeback, held, N=10, dt=0.1)[:, 0], [0.0, 0.0])
+    refs = timed.references(ridgeback, held, N=10, dt=0.1)
+    np.testing.assert_allclose(refs[:, 0], [2.0, 0.0])
+    np.testing.assert_allclose(refs[0, -1], 2.5)
+    np.testing.assert_allclose(timed.error(ridgeback, held), [-2.0, 0.0])  # the error grows while held
+    np.testing.assert_allclose(time_indexed(task, 60.0).references(ridgeback, held, N=10, dt=0.1)[0], 3.0)
+    np.testing.assert_allclose(time_indexed(task, -1.0).references(ridgeback, held, N=10, dt=0.1)[0, 0], 0.0)
+    with pytest.raises(ValueError, match="reference_progress"):
+        BasePathTask(reference_progress=float("nan"))
 
 
 def test_heading_components_vanish_only_when_aligned_with_the_line(stretch):

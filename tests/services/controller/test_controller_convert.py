@@ -17,7 +17,7 @@ from schemas.plan import STEP_KINDS
 from schemas.humans import HumanPrediction, Track
 from schemas.world import StaticObstacle
 from services.controller.convert import (
-    STEP_KIND, InputRejected, braking_rows, command_message, humans_input, obstacles_input, plan_message,
+    STEP_KIND, InputRejected, at_time, braking_rows, command_message, humans_input, obstacles_input, plan_message,
     robot_state_input, tasks_input,
 )  # fmt: skip
 from services.controller.planner import Planner, StepInputs
@@ -145,6 +145,19 @@ def test_every_task_kind_maps_to_its_core_task():
     assert isinstance(line, BasePathTask) and line.goal == (3.0, 0.0) and line.cruise_speed == 0.5
     assert line.heading_weight == 0.0  # holonomic base: no heading term
     assert isinstance(posture, ArmPostureTask) and list(posture.posture) == home
+
+
+def test_a_timed_base_line_puts_its_reference_where_the_clock_says_each_step():
+    msg = hierarchy({"kind": "base_line", "start": [0, 0], "goal": [2, 0], "cruise_speed": 0.2,
+                     "timed_from_ns": 3_000_000_000},
+                    {"kind": "base_line", "start": [0, 0], "goal": [2, 0], "cruise_speed": 0.2})  # fmt: skip
+    tasks = tasks_input(msg, RIDGEBACK)
+    timed, projected = at_time(tasks, msg, 8_000_000_000)
+    assert timed.reference_progress == pytest.approx(1.0)  # 5 s at 0.2 m/s
+    assert projected.reference_progress is None
+    assert at_time(tasks, msg, 1_000_000_000)[0].reference_progress == 0.0  # before its start: at the start
+    with pytest.raises(ValueError, match="timed_from_ns"):
+        hierarchy({"kind": "base_line", "start": [0, 0], "goal": [2, 0], "cruise_speed": 0.2, "timed_from_ns": -1})
 
 
 def test_a_diff_drive_base_line_keeps_its_heading():

@@ -54,6 +54,17 @@ def test_start_publishes_the_first_hierarchy_and_the_started_event():
     assert out.hierarchy == [BasePositionTask(name="go", target=[1.0, 0.0])]
 
 
+@pytest.mark.parametrize("time_indexed", [True, False])
+def test_a_time_indexed_carry_line_is_timed_from_its_phase_start(time_indexed):
+    mission = expand_mission({"robot": "stretch3", "kind": "cup", "goal": [3.0, 0.0], "time_indexed": time_indexed},
+                             source="test")  # fmt: skip
+    runner = MissionRunner(mission)
+    out = runner.update(int(2.5 * NS), state=state_at(base_q(-3.0, 0.0), 2.5))
+    (line,) = [spec for spec in out.hierarchy if isinstance(spec, BaseLineTask)]
+    assert line.timed_from_ns == (int(2.5 * NS) if time_indexed else None)
+    assert line.start == [-3.0, 0.0]
+
+
 def test_tolerance_held_for_hold_s_switches_to_the_next_phase():
     runner = MissionRunner(two_phase_mission(hold_s=0.5))
     runner.update(0, state=state_at(base_q(0.0, 0.0)))
