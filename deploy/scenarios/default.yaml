@@ -28,6 +28,7 @@ vars:
   MAX_HUMANS: "2"        # people the controller plans with (nearest first)
   HUMAN_MARGIN: "0.1"    # m the plan's DT-CBF keeps beyond a person's cylinder: the tracker's 99 % position bound
                          # (the controller's default); the driver's separation monitor keeps its own distances
+  WEIGHTS: "10,1"        # the weighted method's level weights, highest priority first (the paper's W_ee, W_base)
   MONITOR: "on"          # the driver's ISO/TS 15066 separation monitor (off: the paper's setting, no such layer)
   CV_GUARD: "0"          # the constant-velocity guard's stages (not in the paper; 0: off, auto: stopping time + 1)
   GRACE_S: "30"          # lockstep: wall seconds the world waits for an answer before advancing degraded
@@ -75,7 +76,8 @@ services:
   - name: controller
     module: services.controller
     args: [--scene, "${SCENE}", --method, "${METHOD}", --backend, "${BACKEND}", "--${MODE}", --N, "${N}",
-           --max-humans, "${MAX_HUMANS}", --human-margin, "${HUMAN_MARGIN}", --cv-guard, "${CV_GUARD}", --wait-for, "tracker,predictor,sequencer"]
+           --max-humans, "${MAX_HUMANS}", --human-margin, "${HUMAN_MARGIN}", --cv-guard, "${CV_GUARD}",
+           --weights, "${WEIGHTS}", --wait-for, "tracker,predictor,sequencer"]
     depends_on: [router]
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: sequencer

@@ -8,6 +8,8 @@ import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 import robots
 
 from schemas import HumanPredictions, HumanTracks, Plan, RobotCommand, RobotState, StaticObstacles, TaskHierarchy
@@ -247,6 +249,17 @@ def cv_guard_stages(text: str) -> int | None:
     return non_negative_int(text)
 
 
+def level_weights(text: str) -> tuple[float, ...]:
+    """``--weights``: comma-separated positive level weights of the ``weighted`` method, highest priority first."""
+    try:
+        weights = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers, e.g. 10,1") from None
+    if not weights or not all(np.isfinite(w) and w > 0 for w in weights):
+        raise argparse.ArgumentTypeError(f"{text!r}: every weight must be a positive number")
+    return weights
+
+
 def controller_config(args: argparse.Namespace, robot_name: str) -> ControllerConfig:
     """The core's configuration from the command line."""
     time_limit = args.time_limit_s or (LOCKSTEP_TIME_LIMIT_S if args.lockstep else REALTIME_TIME_LIMIT_S)
@@ -258,7 +271,8 @@ def controller_config(args: argparse.Namespace, robot_name: str) -> ControllerCo
                             max_obstacles=args.max_obstacles, backend=args.backend, time_limit=time_limit,
                             human_model=human_model, safety=safety, human_kkt_stages=args.kkt_stages,
                             step_budget=None if args.lockstep else REALTIME_STEP_BUDGET_S,
-                            detour=replace(defaults.detour, enabled=args.detour))  # fmt: skip
+                            detour=replace(defaults.detour, enabled=args.detour),
+                            weighted_weights=args.weights or defaults.weighted_weights)  # fmt: skip
 
 
 def resolve_robot_name(args: argparse.Namespace) -> str:
@@ -320,6 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     mode = c.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", help="one step per WorldClock tick (deterministic)")
     mode.add_argument("--realtime", action="store_true", help="a step every 1/--rate-hz of the node clock (default)")
+    c.add_argument("--weights", type=level_weights, default=None, metavar="W1,W2",
+                   help="weighted: the level weights, highest priority first, the last one repeating (default "
+                        f"{','.join(f'{w:g}' for w in ControllerConfig().weighted_weights)}; the paper's W_ee, W_base)")
     c.add_argument("--rate-hz", type=positive_float, default=10.0, help="real time: steps per second (default 10)")
     c.add_argument("--backend", choices=available_backends(), default="ipopt", help="solver backend (default ipopt)")
     c.add_argument("--N", type=positive_int, default=10, help="horizon, steps (default 10)")
