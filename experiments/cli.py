@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("runs/experiments"), help="output folder")
     parser.add_argument("--timeout", type=positive_float, default=None,
                         help="wall-clock cap of one run, s (default: 900 full, 420 quick, 300 smoke)")  # fmt: skip
+    parser.add_argument("--monitor", choices=("on", "off"), default=None,
+                        help="only the runs with the driver's separation monitor on (as deployed) or off (the "
+                             "paper's setting); default: what the preset runs (full: both, side by side)")
     parser.add_argument("--only", action="append", default=[], metavar="TEXT",
                         help="only the runs whose id contains TEXT (repeatable; see --list)")  # fmt: skip
     parser.add_argument("--resume", action="store_true", help="keep the runs of an earlier call that ended")
@@ -85,6 +88,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     studies = list(dict.fromkeys(args.study))
     specs = plan_runs(studies, args.preset)
+    if args.monitor:
+        specs = [s for s in specs if s.monitor == args.monitor]
     if args.only:
         specs = [s for s in specs if any(text in s.run_id for text in args.only)]
         if not specs:

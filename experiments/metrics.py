@@ -4,9 +4,10 @@ Inputs are arrays over the K ground-truth samples of a run (one per control peri
 restricted to the mission (from its ``started`` to its ``done``/``failed`` event):
 
 - :func:`ee_tracking_errors` — Section V-A: mean and maximum end-effector tracking error. The arm
-  starts stowed, so the errors are taken from the moment the EE first comes within ``settle_m`` of
-  its target (the transient of unfolding the arm is the same for every method and would otherwise
-  decide the maximum);
+  starts stowed, so the errors are taken from the moment the EE has settled: it came within
+  ``settle_m`` of its target and its error stopped falling (the end of unfolding the arm, the same
+  transient for every method, which would otherwise decide the maximum: taken from the first sample
+  within ``settle_m``, the maximum was that sample, 0.05 m in every run of every method);
 - :func:`path_deviation` — mean distance of the base from the optimal base path, a polyline of
   straight legs (Section V-A: the base line start → goal; V-B: the straight segments between where
   the base was at each leg's start and end);
@@ -57,18 +58,25 @@ class EETracking:
 
 
 def settled_tail(errors: np.ndarray, settle_m: float = SETTLE_M) -> tuple[np.ndarray, int | None]:
-    """The finite ``errors`` from the first one within ``settle_m`` on, and that index (None: never
-    settled, and then all finite errors are returned)."""
+    """The finite ``errors`` from the settling sample on, and its index (None: never settled, and then all
+    finite errors are returned). The settling sample ends the descent that brought the error within
+    ``settle_m``: the first one within it, and on while each next finite error is smaller."""
     e = np.asarray(errors, dtype=float)
     active = np.isfinite(e)
     within = np.flatnonzero(active & (e <= settle_m))
     start = int(within[0]) if within.size else None
+    if start is not None:
+        later = np.flatnonzero(active[start + 1:]) + start + 1
+        for i in later:
+            if e[i] >= e[start]:
+                break
+            start = int(i)
     tail = e[(start or 0):]
     return tail[np.isfinite(tail)], start
 
 
 def ee_tracking_errors(t: np.ndarray, errors: np.ndarray, settle_m: float = SETTLE_M) -> EETracking:
-    """Mean and max of ``errors`` (K,) from the first sample within ``settle_m`` on.
+    """Mean and max of ``errors`` (K,) from the settling sample on (:func:`settled_tail`).
 
     NaN entries (no EE task active then) are ignored. If the EE never settles, the whole run
     counts and ``settled`` is False; with no EE task at all every number is NaN.

@@ -12,11 +12,12 @@ from typing import Any
 
 import numpy as np
 
-from experiments.claims import Check, Claim, ClaimResult, RateCheck, render
+from experiments.claims import Check, Claim, RateCheck, render
 from experiments.metrics import ARRIVAL_M, PERSONAL_SPACE_M, RETREAT_MIN_M, SETTLE_M
 from experiments.plots import METHOD_LABELS, ROBOT_LABELS
 from experiments.studies import STUDY_TITLES
 from experiments.table import STEP_COLUMNS, levels, select, values
+from experiments.verdicts import CLAIMS_FILE, evaluate, monitor_of, verdict_table, write_claims
 
 ROBOTS = ("ridgeback_ur10", "stretch3")
 
@@ -176,8 +177,8 @@ def _median(records: list[dict[str, Any]], metric: str) -> float:
     return float(np.median(v)) if v else math.nan
 
 
-GROUP_FIELDS = {"A": ("task", "n_h", "method"), "B": ("task", "robot", "n_h", "method"), "C": ("task", "method"),
-                "sweep": ("n_h", "method")}  # fmt: skip
+GROUP_FIELDS = {"A": ("task", "n_h", "method", "weight_ratio", "monitor"), "B": ("task", "robot", "n_h", "method", "monitor"),
+                "C": ("task", "method", "monitor"), "sweep": ("n_h", "method", "monitor")}  # fmt: skip
 TABLE_METRICS = {
     "A": ("mean_ee_error_m", "max_ee_error_m", "nav_time_s", "goal_arrival_s", "path_deviation_m"),
     "B": ("nav_time_s", "path_deviation_m", "time_in_intimate_space_s", "time_in_personal_space_s",
@@ -205,6 +206,35 @@ def median_table(study: str, records: list[dict[str, Any]]) -> list[str]:
         cells = [str(k) for k in key] + [str(len(group)), str(sum(bool(r.get("success")) for r in group)),
                                          str(collisions)] + [_fmt(_median(group, m)) for m in metrics]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+#: Study A's high-priority metric per task (lower is better): the banner's EE error, the cup's navigation time.
+A_PRIORITY_METRIC = {"banner": "mean_ee_error_m", "cup": "goal_arrival_s"}
+
+
+def weight_ratio_table(records: list[dict[str, Any]]) -> list[str]:
+    """Study A, per scene and monitor setting: the high-priority task's median for SM²ITH and each weight
+    ratio of the weighted sum, and which ratio did best (the paper: "the optimal weights are not consistent
+    across scenarios")."""
+    ratios = sorted({float(r["weight_ratio"]) for r in records if r.get("method") == "weighted"
+                     and r.get("weight_ratio") not in (None, "")})  # fmt: skip
+    if not ratios:
+        return ["No weighted runs.", ""]
+    head = ["task", "humans", "monitor", "metric", "SM²ITH"] + [f"weighted {w:g}:1" for w in ratios] + ["best ratio"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (task, n, monitor), group in groups_of([{**r, "monitor": monitor_of(r)} for r in records],
+                                               ("task", "n_h", "monitor")):
+        metric = A_PRIORITY_METRIC.get(task)
+        if metric is None:
+            continue
+        by_ratio = {w: _median([r for r in group if r.get("method") == "weighted"
+                                and r.get("weight_ratio") not in (None, "") and float(r["weight_ratio"]) == w], metric)
+                    for w in ratios}  # fmt: skip
+        tried = {w: m for w, m in by_ratio.items() if not math.isnan(m)}
+        best = f"{min(tried, key=tried.get):g}:1" if len(tried) > 1 else "n/a (one ratio run)"
+        cells = [str(task), str(n), monitor, metric, _fmt(_median(select(group, method="sm2ith"), metric))]
+        lines.append("| " + " | ".join(cells + [_fmt(by_ratio[w]) for w in ratios] + [best]) + " |")
     return lines + [""]
 
 
@@ -264,8 +294,8 @@ DEFINITIONS = f"""- **success**: the mission ended with `done` (the sequencer's 
 - **navigation time / total runtime**: simulated time from the mission's `started` to `done` (successful runs only);
   **goal arrival**: until the base first came within {ARRIVAL_M} m of its final `base_line` goal (any run).
 - **mean / max EE tracking error**: |EE − target| in the task's frame (the banner/cup EE task is in the base frame),
-  over each EE task's interval from the moment the EE first comes within {SETTLE_M} m of its target (the arm starts
-  stowed; unfolding it is the same for every method).
+  over each EE task's interval from the moment the EE has settled: it came within {SETTLE_M} m of its target and
+  its error stopped falling (the arm starts stowed; unfolding it is the same for every method).
 - **mean deviation from the optimal base path**: the time-mean distance of the base from the straight leg it is on:
   the `base_line` task's start → goal where there is one (Studies A, C and the sweep), else the segment between where
   the base was at the leg's start and end (the pick-and-place legs of Study B).
@@ -333,7 +363,8 @@ def automatic_notes(study: str, records: list[dict[str, Any]]) -> list[str]:
 def write_report(study: str, records: list[dict[str, Any]], figures: Sequence[Path], out: Path, *,
                  preset: str, wall_s: float | None = None, notes: Sequence[str] = ()) -> Path:  # fmt: skip
     """Write ``out/report.md`` for ``study`` and return its path."""
-    results: list[ClaimResult] = [claim.evaluate(records) for claim in CLAIMS[study](records)]
+    by_monitor = evaluate(CLAIMS[study], records)
+    write_claims(out, study, by_monitor)
     done = sum(bool(r.get("success")) for r in records)
     ended = sum(bool(r.get("ended")) for r in records)
     lines = [f"# {STUDY_TITLES[study]}", ""]
@@ -347,12 +378,17 @@ def write_report(study: str, records: list[dict[str, Any]], figures: Sequence[Pa
                      "not evidence either way; run the `full` preset for the paper's run counts.**")  # fmt: skip
     notes = [*notes, *automatic_notes(study, records)]
     lines += ["", *notes, ""] if notes else [""]
-    lines += ["## Verdicts", "", "| claim | simulation |", "|---|---|"]
-    lines += [f"| {r.claim.ident}. {r.claim.text} | {r.verdict} |" for r in results] + [""]
+    lines += ["## Verdicts", "", f"Each claim with the driver's separation monitor on and off (`{CLAIMS_FILE}` has "
+              "every check's numbers).", ""] + verdict_table(by_monitor)
     lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]
     lines += ["## Claims in detail", ""]
-    for r in results:
-        lines += render(r)
+    for monitor, results in by_monitor.items():
+        if len(by_monitor) > 1:
+            lines += [f"## Monitor {monitor}", ""]
+        for r in results:
+            lines += render(r)
+    if study == "A":
+        lines += ["## The weighted sum's weight ratio", ""] + weight_ratio_table(records)
     lines += ["## Per-group medians", ""] + median_table(study, records)
     lines += ["## Control steps by what they executed", ""] + step_table(records)
     if study == "C":

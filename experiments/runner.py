@@ -145,8 +145,12 @@ def prepare(spec: RunSpec, folder: Path) -> str:
 def overrides_for(spec: RunSpec, scene: str, folder: Path, port: int,
                   backend: str = DEFAULT_BACKEND) -> dict[str, str]:  # fmt: skip
     """The scenario variables of one run."""
-    return {"ROUTER_PORT": str(port), "RUN_DIR": str(folder), "SCENE": scene, "METHOD": spec.method,
-            "SEED": str(spec.seed), "MAX_HUMANS": str(spec.max_humans), "BACKEND": backend}  # fmt: skip
+    values = {"ROUTER_PORT": str(port), "RUN_DIR": str(folder), "SCENE": scene, "METHOD": spec.method,
+              "SEED": str(spec.seed), "MAX_HUMANS": str(spec.max_humans), "BACKEND": backend,
+              "MONITOR": spec.monitor}  # fmt: skip
+    if spec.weight_ratio is not None:
+        values["WEIGHTS"] = f"{spec.weight_ratio:g},1"
+    return values
 
 
 def launch(scenario: Path, overrides: dict[str, str], folder: Path, timeout_s: float) -> dict[str, Any]:

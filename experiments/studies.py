@@ -6,8 +6,13 @@ controller plans with. Scenes are the stock ``deploy/scenes/`` files; a run that
 (the sweep's random crossings, randomized pick/place seeds, the short missions of the small presets)
 carries it as ``scene_data``, a scene that ``extends:`` a stock one, written into the run's folder.
 
-Presets: ``full`` (the paper's run counts), ``quick`` (a few runs per study, for CI, minutes) and
-``smoke`` (one short run per study group, for the tests).
+Two factors beyond the paper's: the driver's separation monitor (``monitor``: ``on`` as deployed, ``off``
+the paper's setting, which had no such layer; the ``full`` preset runs every cell both ways) and, in Study
+A, the weighted-sum baseline's weight ratio (the paper: "the optimal weights are not consistent across
+scenarios"; :data:`A_WEIGHT_RATIOS`, the extra ratios in the paper's setting, monitor off).
+
+Presets: ``full`` (the paper's run counts, both monitor settings), ``quick`` (a few runs per study,
+for CI, minutes) and ``smoke`` (one short run per study group, for the tests).
 """
 
 from __future__ import annotations
@@ -52,17 +57,48 @@ class RunSpec:
     max_humans: int
     scene_data: dict[str, Any] | None = field(default=None, compare=False, hash=False)
     variant: str = ""  # "short" etc.: a tag in the run id and the metrics
+    monitor: str = "on"  # the driver's separation monitor: on (as deployed) | off (the paper's setting)
+    weight_ratio: float | None = None  # weighted: top level weight : 1 (None: the controller's default)
+
+    def __post_init__(self) -> None:
+        if self.monitor not in MONITOR_SETTINGS:
+            raise ValueError(f"monitor {self.monitor!r}: choose from {', '.join(MONITOR_SETTINGS)}")
+        if self.weight_ratio is not None and (self.method != "weighted" or not self.weight_ratio > 0):
+            raise ValueError(f"weight_ratio {self.weight_ratio!r}: a positive ratio, for the weighted method only")
+
+    @property
+    def weighted_ratio(self) -> float | None:
+        """The weighted method's ratio as run (its default if not set), None for the other methods."""
+        if self.method != "weighted":
+            return None
+        return self.weight_ratio if self.weight_ratio is not None else DEFAULT_WEIGHT_RATIO
 
     @property
     def run_id(self) -> str:
         tag = f"-{self.variant}" if self.variant else ""
-        return f"{self.study}-{self.task}{tag}-{self.robot}-{self.n_h}h-{self.method}-s{self.seed}"
+        ratio = f"-w{self.weight_ratio:g}" if self.weight_ratio is not None else ""
+        monitor = "-moff" if self.monitor == "off" else ""
+        return f"{self.study}-{self.task}{tag}-{self.robot}-{self.n_h}h-{self.method}{ratio}-s{self.seed}{monitor}"
 
     def labels(self) -> dict[str, Any]:
         """The fields every metrics row carries."""
         return {"study": self.study, "run_id": self.run_id, "task": self.task, "variant": self.variant,
                 "robot": self.robot, "n_h": self.n_h, "method": self.method, "seed": self.seed,
-                "scene": self.scene, "max_humans": self.max_humans}  # fmt: skip
+                "scene": self.scene, "max_humans": self.max_humans, "monitor": self.monitor,
+                "weight_ratio": self.weighted_ratio}  # fmt: skip
+
+
+#: The driver's separation monitor as a study factor.
+MONITOR_SETTINGS = ("on", "off")
+#: The weighted method's default ratio (the controller's ``weighted_weights`` 10, 1).
+DEFAULT_WEIGHT_RATIO = 10.0
+#: Study A's weighted-sum ratios: the default and two more, an order of magnitude apart around it.
+A_WEIGHT_RATIOS = (3.0, 10.0, 100.0)
+
+
+def monitors_for(preset: str) -> tuple[str, ...]:
+    """The monitor settings a preset runs: both for ``full``, as deployed for the small presets."""
+    return MONITOR_SETTINGS if preset == "full" else ("on",)
 
 
 # ------------------------------------------------------------------ Study A
@@ -77,10 +113,14 @@ def study_a(preset: str) -> list[RunSpec]:
     runs = []
     for task, n, seed, variant in cells:
         scene = f"fig3_{task}_{n}h"
-        for method in ("sm2ith", "weighted"):
-            data = short_variant(scene) if variant else None
-            runs.append(RunSpec("A", task, "stretch3", n, method, seed, scene + (f"_{variant}" if variant else ""),
-                                max_humans=n, scene_data=data, variant=variant or ""))  # fmt: skip
+        data = short_variant(scene) if variant else None
+        name = scene + (f"_{variant}" if variant else "")
+        for monitor in monitors_for(preset):
+            # the paper's two methods in every setting; the other weight ratios in the paper's (no monitor)
+            ratios = [r for r in A_WEIGHT_RATIOS if r != DEFAULT_WEIGHT_RATIO] if preset == "full" and monitor == "off" else []
+            for method, ratio in [("sm2ith", None), ("weighted", None), *(("weighted", r) for r in ratios)]:
+                runs.append(RunSpec("A", task, "stretch3", n, method, seed, name, max_humans=n, scene_data=data,
+                                    variant=variant or "", monitor=monitor, weight_ratio=ratio))  # fmt: skip
     return runs
 
 
@@ -104,14 +144,16 @@ def study_b(preset: str) -> list[RunSpec]:
     else:
         cells = [("ridgeback_ur10", 1, "sm2ith", 0)]
         randoms = []
-    for robot, n, method, seed in cells:
-        data = pick_place_scene(robot, n)
-        scene = f"fig6_{ROBOT_SCENE[robot]}_{n}h" + ("_approach" if data else "")
-        runs.append(RunSpec("B", "pick_place", robot, n, method, seed, scene, max_humans=n, scene_data=data))
-    for robot, seed in randoms:
-        scene = f"fig6_{ROBOT_SCENE[robot]}_random_s{seed}"
-        runs.append(RunSpec("B", "random_pick_place", robot, 1, "sm2ith", seed, scene, max_humans=1,
-                            scene_data=random_targets_scene(robot, seed)))  # fmt: skip
+    for monitor in monitors_for(preset):
+        for robot, n, method, seed in cells:
+            data = pick_place_scene(robot, n)
+            scene = f"fig6_{ROBOT_SCENE[robot]}_{n}h" + ("_approach" if data else "")
+            runs.append(RunSpec("B", "pick_place", robot, n, method, seed, scene, max_humans=n, scene_data=data,
+                                monitor=monitor))  # fmt: skip
+        for robot, seed in randoms:
+            scene = f"fig6_{ROBOT_SCENE[robot]}_random_s{seed}"
+            runs.append(RunSpec("B", "random_pick_place", robot, 1, "sm2ith", seed, scene, max_humans=1,
+                                scene_data=random_targets_scene(robot, seed), monitor=monitor))  # fmt: skip
     return runs
 
 
@@ -132,11 +174,12 @@ def study_c(preset: str) -> list[RunSpec]:
     data = None if timeout is None else short_variant("fig8_adversarial", goal=FIG8_GOAL, timeout_s=timeout)
     scene = "fig8_adversarial" + (f"_{variant}" if variant else "")
     runs = [RunSpec("C", "adversarial", "stretch3", 1, method, seed, scene, max_humans=1, scene_data=data,
-                    variant=variant) for method in methods for seed in seeds]  # fmt: skip
+                    variant=variant, monitor=monitor)
+            for monitor in monitors_for(preset) for method in methods for seed in seeds]  # fmt: skip
     if preset == "full":  # beyond the stock scene: after blocking, the person walks on past the robot
         runs += [RunSpec("C", "adversarial_passing", "stretch3", 1, method, seed, "fig8_adversarial_passing",
-                         max_humans=1, scene_data=adversary_passing_scene()) for method in methods
-                 for seed in range(C_PASSING_TRIALS)]  # fmt: skip
+                         max_humans=1, scene_data=adversary_passing_scene(), monitor=monitor)
+                 for monitor in monitors_for(preset) for method in methods for seed in range(C_PASSING_TRIALS)]  # fmt: skip
     return runs
 
 
@@ -158,8 +201,9 @@ def sweep(preset: str) -> list[RunSpec]:
                         "smoke": ({"goal": list(SHORT_GOAL), "timeout_s": SHORT_TIMEOUT_S}, "short")}[preset]
     suffix = f"_{variant}" if variant else ""
     return [RunSpec("sweep", "crossing", "stretch3", n, method, seed, f"crossing_{n}h_s{seed}{suffix}",
-                    max_humans=min(n, SWEEP_MAX_PLANNED), scene_data=crossing_scene(n, seed, mission), variant=variant)
-            for n, method, seed in cells]  # fmt: skip
+                    max_humans=min(n, SWEEP_MAX_PLANNED), scene_data=crossing_scene(n, seed, mission), variant=variant,
+                    monitor=monitor)
+            for monitor in monitors_for(preset) for n, method, seed in cells]  # fmt: skip
 
 
 BUILDERS = {"A": study_a, "B": study_b, "C": study_c, "sweep": sweep}

@@ -23,6 +23,7 @@ from experiments import plots
 from experiments.measure import goal_of, mission_window, task_intervals
 from experiments.recorded import TraceError, kinematics, load_trace
 from experiments.report import CLAIMS, write_report
+from experiments.verdicts import evaluate, verdict_table
 from experiments.studies import STUDY_TITLES
 from experiments.table import select, values, write_csv
 
@@ -94,9 +95,7 @@ def write_index(out: Path, by_study: dict[str, list[dict[str, Any]]], *, preset:
         lines += [f"## [{STUDY_TITLES[study]}]({study}/report.md)", "",
                   f"{len(records)} runs, {done} completed, {collisions} collisions in total.", "",
                   "| claim | simulation |", "|---|---|"]  # fmt: skip
-        for claim in CLAIMS[study](records):
-            lines.append(f"| {claim.ident}. {claim.text} | {claim.evaluate(records).verdict} |")
-        lines.append("")
+        lines = lines[:-2] + verdict_table(evaluate(CLAIMS[study], records))
     path = out / "README.md"
     path.write_text("\n".join(lines))
     return path
@@ -113,9 +112,10 @@ def headline(study: str, records: list[dict[str, Any]]) -> str:
     p95 = values(records, "solver_p95_ms")
     if p95:
         parts.append(f"solver p95 up to {max(p95):.0f} ms")
-    verdicts = [c.evaluate(records).verdict for c in CLAIMS[study](records)]
-    tested = [v for v in verdicts if not v.startswith("not tested")]
-    parts.append(f"claims reproduced {sum(v == 'reproduced' for v in tested)}/{len(tested)} tested")
+    for monitor, results in evaluate(CLAIMS[study], records).items():
+        tested = [r.verdict for r in results if not r.verdict.startswith("not tested")]
+        parts.append(f"monitor {monitor}: claims reproduced {sum(v == 'reproduced' for v in tested)}/{len(tested)} "
+                     "tested")
     return ", ".join(parts)
 
 

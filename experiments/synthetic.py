@@ -23,7 +23,7 @@ def synthetic_record(spec: RunSpec, rng: np.random.Generator, agree: bool = True
                                          "collisions": 0, "obstacle_collisions": 0}  # fmt: skip
     r["mean_ee_error_m"] = _draw(rng, 0.006 if good or n < 3 else 0.006 * (1 + 0.5 * n))
     r["max_ee_error_m"] = _draw(rng, 0.03 if good else 0.05 + 0.02 * n)
-    r["nav_time_s"] = _draw(rng, 36 + (0 if good else 4 * n))
+    r["nav_time_s"] = _draw(rng, 36 + (0 if good else 4 * n), 0.03)
     r["goal_arrival_s"] = r["nav_time_s"] - 0.5
     r["path_deviation_m"] = _draw(rng, 0.02 + (0 if good else 0.05 * n))
     r["min_human_distance_m"] = _draw(rng, 0.5)

@@ -28,12 +28,16 @@ def test_point_segment_distance_clamps_to_the_ends():
 
 
 def test_ee_errors_count_from_settling_on():
-    t = np.arange(6) * 0.1
-    errors = np.array([0.5, 0.2, 0.04, 0.02, 0.08, 0.02])  # settles at index 2
+    t = np.arange(7) * 0.1
+    # within 0.05 m at index 2, still falling to index 4: settled there (the unfolding transient is not counted)
+    errors = np.array([0.5, 0.2, 0.04, 0.02, 0.01, 0.08, 0.02])
     r = ee_tracking_errors(t, errors)
-    assert r.settled and r.settle_s == pytest.approx(0.2)
-    assert r.mean_m == pytest.approx(np.mean([0.04, 0.02, 0.08, 0.02]))
+    assert r.settled and r.settle_s == pytest.approx(0.4)
+    assert r.mean_m == pytest.approx(np.mean([0.01, 0.08, 0.02]))
     assert r.max_m == pytest.approx(0.08)
+    # an EE that stops falling at the threshold settles there; NaN samples do not end the descent
+    r = ee_tracking_errors(t, np.array([0.5, 0.04, math.nan, 0.03, 0.03, 0.02, 0.05]))
+    assert r.settle_s == pytest.approx(0.3) and r.max_m == pytest.approx(0.05)
 
 
 def test_ee_errors_never_settled_use_the_whole_run_and_ignore_nan():

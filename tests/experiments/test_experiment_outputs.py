@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -10,6 +11,7 @@ from experiments.report import claims_a, claims_b
 from experiments.suite import finish_study, split_by_study, write_index
 from experiments.synthetic import synthetic_records
 from experiments.table import read_csv, select, values, write_csv
+from experiments.verdicts import evaluate
 
 
 def test_csv_round_trip_keeps_types_and_missing_values(tmp_path):
@@ -88,14 +90,31 @@ def test_report_verdicts_follow_the_data(tmp_path):
     agree = split_by_study(synthetic_records(["A", "B"], "full", seed=2, agree=True), ["A", "B"])
     disagree = split_by_study(synthetic_records(["A", "B"], "full", seed=2, agree=False), ["A", "B"])
     for study, claims in (("A", claims_a), ("B", claims_b)):
-        good = {c.ident: c.evaluate(agree[study]).verdict for c in claims(agree[study])}
-        bad = {c.ident: c.evaluate(disagree[study]).verdict for c in claims(disagree[study])}
+        good, bad = evaluate(claims, agree[study]), evaluate(claims, disagree[study])
+        assert list(good) == list(bad) == ["on", "off"]  # the full preset: both monitor settings
         directional = {"A": ("A3", "A4", "A5"), "B": ("B1", "B3", "B4")}[study]
-        for ident in directional:
-            assert good[ident] == "reproduced", (ident, good[ident])
-            assert bad[ident] != "reproduced", (ident, bad[ident])
+        for monitor in good:
+            good_v = {r.claim.ident: r.verdict for r in good[monitor]}
+            bad_v = {r.claim.ident: r.verdict for r in bad[monitor]}
+            for ident in directional:
+                assert good_v[ident] == "reproduced", (monitor, ident, good_v[ident])
+                assert bad_v[ident] != "reproduced", (monitor, ident, bad_v[ident])
     report = finish_study("A", disagree["A"], tmp_path / "A", preset="quick")["report"].read_text()
     assert "not reproduced" in report and "`quick` preset" in report
+
+
+def test_claims_json_has_every_claim_per_monitor_setting_with_its_numbers(tmp_path):
+    records = split_by_study(synthetic_records(["A"], "full", seed=2, agree=True), ["A"])["A"]
+    finish_study("A", records, tmp_path / "A", preset="full")
+    rows = json.loads((tmp_path / "A" / "claims.json").read_text())
+    assert {(r["id"], r["monitor"]) for r in rows} == {(f"A{i}", m) for i in range(1, 7) for m in ("on", "off")}
+    a3 = [r for r in rows if r["id"] == "A3" and r["monitor"] == "off"]
+    assert len(a3) == 3 and all(r["reproduced"] == "yes" and r["metric"] == "max_ee_error_m" for r in a3)
+    assert all(r["sm2ith"] < r["other"] and -1 <= r["effect"] < 0 and 0 <= r["p"] <= 1 for r in a3)
+    assert all(r["n"] == [5, 5] for r in a3)  # the weighted runs at the default ratio only
+    report = (tmp_path / "A" / "report.md").read_text()
+    assert "monitor off (the paper's setting)" in report and "## The weighted sum's weight ratio" in report
+    assert "| weighted 3:1 | weighted 10:1 | weighted 100:1 | best ratio |" in report
 
 
 def test_report_lists_failed_runs_and_collisions(tmp_path):

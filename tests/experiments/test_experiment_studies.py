@@ -18,10 +18,15 @@ from services.world.config import WorldSection
 
 
 def test_full_preset_has_the_papers_run_counts():
-    runs = plan_runs(list(STUDIES), "full")
+    everything = plan_runs(list(STUDIES), "full")
+    assert Counter(r.monitor for r in everything if r.weight_ratio is None) == {"on": 193, "off": 193}
+    runs = [r for r in everything if r.monitor == "on"]  # the paper's cells, as deployed
     a = [r for r in runs if r.study == "A"]
     assert len(a) == 60 and Counter(r.method for r in a) == {"sm2ith": 30, "weighted": 30}
     assert {(r.task, r.n_h) for r in a} == {(t, n) for t in ("banner", "cup") for n in (1, 2, 3)}
+    # the paper's setting (no monitor) also runs the weighted sum at two more ratios: three in all
+    ratios = Counter(r.weighted_ratio for r in everything if r.study == "A" and r.monitor == "off")
+    assert ratios == {None: 30, 3.0: 30, 10.0: 30, 100.0: 30}
     b = [r for r in runs if r.study == "B" and r.task == "pick_place"]
     assert len(b) == 80 and Counter(r.method for r in b) == {"sm2ith": 40, "cvmm": 20, "react": 20}
     assert {r.robot for r in b} == {"stretch3", "ridgeback_ur10"}
@@ -29,7 +34,7 @@ def test_full_preset_has_the_papers_run_counts():
     c = [r for r in runs if r.study == "C"]
     assert {r.method for r in c} == {"sm2ith", "cvmm"} and {r.robot for r in c} == {"stretch3"}
     assert max(r.n_h for r in runs if r.study == "sweep") == 6
-    assert len({r.run_id for r in runs}) == len(runs)
+    assert len({r.run_id for r in everything}) == len(everything)
 
 
 def test_bad_study_or_preset_is_named():
@@ -55,6 +60,8 @@ def test_every_generated_scene_is_valid_and_has_its_people(preset, tmp_path):
         assert mission.phases
         values = overrides_for(spec, scene, tmp_path, 7447)
         assert values["METHOD"] == spec.method and values["MAX_HUMANS"] == str(spec.max_humans)
+        assert values["MONITOR"] == spec.monitor
+        assert values.get("WEIGHTS") == (None if spec.weight_ratio is None else f"{spec.weight_ratio:g},1")
 
 
 def test_random_crossers_cross_the_robots_path_and_are_seeded():
