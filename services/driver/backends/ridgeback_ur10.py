@@ -1,19 +1,41 @@
 """Clearpath Ridgeback + UR10: the arm through ur-rtde, the base over ROS 2 through Zenoh.
 
-- Arm: ``rtde_control.RTDEControlInterface(ip).speedJ(qd, acceleration, 0.0)`` for the six joint
-  rates, ``speedStop`` to stop; state from ``rtde_receive.RTDEReceiveInterface(ip)``
-  ``getActualQ()`` / ``getActualQd()``.
+- Arm: :class:`~services.driver.backends.ur_arm.URArm` — ``speedJ(qd, acceleration, 0.0)`` for the six
+  joint rates with the controller's RTDE watchdog armed and kicked with each command, ``speedStop`` to
+  stop; state from ``rtde_receive.RTDEReceiveInterface(ip)`` ``getActualQ()`` / ``getActualQd()``.
 - Base: ``geometry_msgs/msg/Twist`` on ``cmd_vel`` in the **body** frame, odometry from
   ``nav_msgs/msg/Odometry`` on ``odom``, both as CDR on the Zenoh keys zenoh-bridge-ros2dds gives
   the ROS 2 topics (run the bridge on the Ridgeback, connected to the SM2ITH router). Our holonomic
   ``ν`` is world-frame ``(vx, vy, ω)``: the command is rotated by ``-yaw``, the odometry twist by
   ``+yaw``; the odometry pose is anchored at the start pose
   (:mod:`~services.driver.backends.odometry`).
+
+If the driver hangs:
+
+- the **arm** stops by itself within the RTDE watchdog window (0.1 s at 100 Hz, see
+  :mod:`~services.driver.backends.ur_arm`);
+- the **base** keeps the last ``cmd_vel`` until the Ridgeback's own timeout. On Clearpath's ROS 2 stack
+  (``clearpath_control``, platform r100) ``cmd_vel`` goes through ``twist_mux`` (input timeout 0.5 s,
+  but twist_mux only forwards messages, it publishes no zero on a timeout) to
+  ``platform_velocity_controller`` (Clearpath's ``mecanum_drive_controller``), which zeroes the wheel
+  speeds once no command came for ``command_timeout`` — **1.0 s** by default (the r100 file's
+  ``cmd_vel_timeout: 0.5`` is not a parameter of that controller). That bound is looser than the
+  driver's 0.3 s watchdog: on the robot, set it in ``/etc/clearpath/robot.yaml`` ::
+
+      platform:
+        extras:
+          ros_parameters:
+            platform_velocity_controller:
+              command_timeout: 0.3
+
+  (:data:`BASE_TIMEOUT_NOTE`, logged at connect). The driver cannot read that parameter over the
+  bridge, so it cannot check it.
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 import threading
 from collections.abc import Callable
 
@@ -22,11 +44,18 @@ import numpy as np
 from services.driver.backends.base import BackendUnavailable, require_width
 from services.driver.backends.odometry import OdometryAnchor, body_to_world, world_to_body
 from services.driver.backends.ros2_cdr import CdrError, Odometry, decode_odometry, encode_twist
+from services.driver.backends.ur_arm import RTDE_HINT, URArm, rtde_watchdog_hz
 
-RTDE_HINT = (
-    "install it with `pip install ur-rtde` and run the driver on a computer on the UR10's network "
-    "(the Ridgeback's own PC), with the arm powered on and in remote control; use --backend sim elsewhere"
+log = logging.getLogger("sm2ith.driver.ridgeback")
+
+#: What stops the base if the driver hangs (see the module docstring); logged at connect.
+BASE_TIMEOUT_NOTE = (
+    "if this driver hangs, the Ridgeback base keeps its last cmd_vel until its platform_velocity_controller "
+    "command_timeout (Clearpath default 1.0 s); set platform.extras.ros_parameters.platform_velocity_controller."
+    "command_timeout: 0.3 in /etc/clearpath/robot.yaml on the robot to match the driver's watchdog"
 )
+#: The driver's default tick rate, Hz (``--rate-hz``), which sizes the RTDE watchdog by default.
+DEFAULT_RATE_HZ = 100.0
 
 
 class ZenohRosBase:
@@ -68,18 +97,19 @@ class ZenohRosBase:
 
 
 class RidgebackUR10Backend:
-    """Base link + RTDE interfaces as a driver backend (see the module docstring)."""
+    """Base link + UR10 arm as a driver backend (see the module docstring)."""
 
     simulated = False
 
-    def __init__(self, robot, base, rtde_c, rtde_r, start_pose, arm_acceleration: float | None = None) -> None:
+    def __init__(self, robot, base, rtde_c, rtde_r, start_pose, arm_acceleration: float | None = None,
+                 watchdog_hz: float | None = None) -> None:  # fmt: skip
         self.robot = robot
         self.base = base
-        self.rtde_c = rtde_c
-        self.rtde_r = rtde_r
         self.anchor = OdometryAnchor(start_pose)
-        # speedJ's acceleration: the smallest arm limit, so that no joint exceeds its own
+        # speedJ's acceleration (and speedStop's deceleration): the smallest arm limit, so that no joint
+        # exceeds its own
         self.arm_acceleration = float(arm_acceleration or np.min(robot.u_max[3:]))
+        self.arm = URArm(rtde_c, rtde_r, self.arm_acceleration, watchdog_hz or rtde_watchdog_hz(DEFAULT_RATE_HZ))
         self._yaw = float(start_pose[2])
 
     def _world_pose(self) -> tuple[float, float, float, Odometry]:
@@ -91,8 +121,7 @@ class RidgebackUR10Backend:
     def read_state(self) -> tuple[np.ndarray, np.ndarray]:
         x, y, yaw, odom = self._world_pose()
         vx, vy = body_to_world(odom.linear[0], odom.linear[1], yaw)
-        arm_q = require_width(self.rtde_r.getActualQ(), 6, "UR10 getActualQ")
-        arm_qd = require_width(self.rtde_r.getActualQd(), 6, "UR10 getActualQd")
+        arm_q, arm_qd = self.arm.joint_state()
         q = np.concatenate([[x, y, yaw], arm_q])
         nu = np.concatenate([[vx, vy, odom.angular[2]], arm_qd])
         return q, nu
@@ -101,24 +130,23 @@ class RidgebackUR10Backend:
         vx, vy, omega, *arm = require_width(nu, self.robot.nv, "ridgeback_ur10 velocity").tolist()
         bx, by = world_to_body(vx, vy, self._yaw)
         self.base.send_twist(encode_twist((bx, by, 0.0), (0.0, 0.0, omega)))
-        self.rtde_c.speedJ(arm, self.arm_acceleration, 0.0)
+        self.arm.speed(arm)
 
     def advance(self, dt_s: float) -> None:  # real time passes by itself
         pass
 
     def stop(self) -> None:
         self.base.send_twist(encode_twist((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
-        self.rtde_c.speedStop(self.arm_acceleration)
+        self.arm.stop()
 
     def close(self) -> None:
         try:
-            self.stop()
+            self.base.send_twist(encode_twist((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         finally:
-            for call in (self.rtde_c.stopScript, self.rtde_c.disconnect, self.rtde_r.disconnect, self.base.close):
-                try:
-                    call()
-                except Exception:
-                    pass
+            try:
+                self.arm.close()
+            finally:
+                self.base.close()
 
 
 def connect_ridgeback_ur10(
@@ -130,14 +158,20 @@ def connect_ridgeback_ur10(
     cmd_vel_key: str = "cmd_vel",
     odom_key: str = "odom",
     odom_timeout_s: float = 3.0,
+    control_rate_hz: float = DEFAULT_RATE_HZ,
     importer: Callable[[str], object] = importlib.import_module,
 ) -> RidgebackUR10Backend:
-    """Connect the arm and the base; :class:`BackendUnavailable` says what is missing."""
+    """Connect the arm and the base; :class:`BackendUnavailable` says what is missing.
+
+    ``control_rate_hz`` is the driver's tick rate: it sizes the arm's RTDE watchdog
+    (:func:`~services.driver.backends.ur_arm.rtde_watchdog_hz`).
+    """
     try:
         rtde_control = importer("rtde_control")
         rtde_receive = importer("rtde_receive")
     except ImportError as exc:
         raise BackendUnavailable(f"the ridgeback_ur10 backend needs ur-rtde ({exc}): {RTDE_HINT}") from None
+    watchdog_hz = rtde_watchdog_hz(control_rate_hz)
     base = ZenohRosBase(session, cmd_vel_key, odom_key)
     if not base.wait_for_odometry(odom_timeout_s):
         base.close()
@@ -146,10 +180,21 @@ def connect_ridgeback_ur10(
             f"({base.bad_odometry} undecodable samples): run zenoh-bridge-ros2dds on the Ridgeback, "
             "connected to this router, and check the key names (--cmd-vel-key, --odom-key)"
         )
+    rtde_c = rtde_r = None
     try:
         rtde_c = rtde_control.RTDEControlInterface(ur_ip)
         rtde_r = rtde_receive.RTDEReceiveInterface(ur_ip)
+        backend = RidgebackUR10Backend(robot, base, rtde_c, rtde_r, start_pose, watchdog_hz=watchdog_hz)
     except Exception as exc:  # ur-rtde raises RuntimeError when the controller is unreachable
+        for iface in (rtde_c, rtde_r):
+            if iface is not None:
+                try:
+                    iface.disconnect()
+                except Exception:
+                    pass
         base.close()
+        if isinstance(exc, BackendUnavailable):
+            raise
         raise BackendUnavailable(f"cannot reach the UR10 controller at {ur_ip} ({exc}): {RTDE_HINT}") from None
-    return RidgebackUR10Backend(robot, base, rtde_c, rtde_r, start_pose)
+    log.warning(BASE_TIMEOUT_NOTE)
+    return backend

@@ -10,11 +10,31 @@ Conversions (``q = (x, y, yaw, lift, arm_extension, wrist_yaw, wrist_pitch, wris
 - state: base odometry ``robot.base.status`` ``x, y, theta`` (anchored in the world frame, see
   :mod:`~services.driver.backends.odometry`) and ``x_vel`` (forward), ``theta_vel``; each joint's
   ``status["pos"]`` and ``status["vel"]``.
+
+If the driver hangs (the driver's own 0.3 s watchdog lives in its process):
+
+- **base wheels, lift, arm** (hello-stepper boards): the firmware's velocity watchdog
+  (``CONFIG_ENABLE_VEL_WATCHDOG``, the ``enable_vel_watchdog`` gain). In a velocity mode the board
+  counts down 1 s (a firmware constant) from the last command it took; at zero it enters its safety
+  mode: the wheels and the arm freewheel (drivers off, the base coasts), the lift holds its
+  position. Stretch 3's stock parameters enable it on the wheels only, so on connect the backend
+  turns it on for all four steppers (``Stepper.set_gains``) and pushes the gains: each joint keeps
+  its last commanded rate for at most ~1 s after the last ``push_command`` (base ≤ 0.3 m/s, lift
+  ≤ 0.15 m/s, arm ≤ 0.4 m/s in the stock limits). Besides that, the lift and the arm stop on
+  contact (the boards' guarded mode, on in the stock parameters) and the runstop button stops every
+  stepper in firmware.
+- **wrist yaw / pitch / roll** (Dynamixel servos): no command timeout is armed. The servos' bus
+  watchdog (``DynamixelXL430.enable_watchdog``) counts any bus traffic, and stretch_body's own
+  status thread polls them while the process lives, so it would not notice a hung driver thread.
+  A wrist joint keeps its last rate until its joint limit, where stretch_body's safe-velocity brake
+  zone (its threads, ``set_safe_velocity``) stops it while the process runs, else the hard stop;
+  the runstop stops the servos through stretch_body's sentry (also in-process).
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 from collections.abc import Callable
 
 import numpy as np
@@ -22,11 +42,39 @@ import numpy as np
 from services.driver.backends.base import BackendUnavailable, require_width
 from services.driver.backends.odometry import OdometryAnchor
 
+log = logging.getLogger("sm2ith.driver.stretch")
+
 WRIST_JOINTS = ("wrist_yaw", "wrist_pitch", "wrist_roll")
+#: The hello-stepper boards (part of the robot, attribute of its Stepper) whose velocity watchdog is turned on.
+STEPPERS = (("base", "left_wheel"), ("base", "right_wheel"), ("lift", "motor"), ("arm", "motor"))
+VEL_WATCHDOG_GAIN = "enable_vel_watchdog"
 INSTALL_HINT = (
-    "install it with `pip install hello-robot-stretch-body` and run the driver on the Stretch's own "
-    "computer (stretch_body talks to the motors over the robot's USB bus); use --backend sim elsewhere"
+    "install it with `pip install .[stretch]` (the stretch extra, i.e. `pip install hello-robot-stretch-body`) "
+    "and run the driver on the Stretch's own computer (stretch_body talks to the motors over the robot's USB "
+    "bus); use --backend sim elsewhere"
 )
+
+
+def enable_velocity_watchdogs(hw) -> list[str]:
+    """Turn on the firmware velocity watchdog of the four steppers and push it; the names it was off on.
+
+    Raises :class:`BackendUnavailable` if a stepper lacks stretch_body's ``gains`` / ``set_gains`` (an
+    old or unexpected stretch_body): the backend does not drive the robot without this stop.
+    """
+    switched = []
+    for part, attr in STEPPERS:
+        motor = getattr(getattr(hw, part, None), attr, None)
+        gains = getattr(motor, "gains", None)
+        if not isinstance(gains, dict) or not callable(getattr(motor, "set_gains", None)):
+            raise BackendUnavailable(
+                f"stretch_body has no Stepper.set_gains for robot.{part}.{attr}, so the firmware velocity "
+                f"watchdog cannot be turned on: upgrade it (`pip install .[stretch]`)"
+            )
+        if not gains.get(VEL_WATCHDOG_GAIN):
+            switched.append(f"{part}.{attr}")
+        motor.set_gains({**gains, VEL_WATCHDOG_GAIN: 1})
+    hw.push_command()  # the gains go out with the next command push
+    return switched
 
 
 class StretchBackend:
@@ -94,4 +142,11 @@ def connect_stretch(robot, start_pose, importer: Callable[[str], object] = impor
     if homed is not None and not homed():
         hw.stop()
         raise BackendUnavailable("the Stretch is not homed: run stretch_robot_home.py on the robot first")
+    try:
+        switched = enable_velocity_watchdogs(hw)
+    except BaseException:
+        hw.stop()
+        raise
+    log.info("Stretch stepper velocity watchdogs on (firmware, 1 s; switched on for %s); the wrist servos have none",
+             ", ".join(switched) or "none: already on")  # fmt: skip
     return StretchBackend(robot, hw, start_pose)

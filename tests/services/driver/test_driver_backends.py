@@ -81,12 +81,23 @@ class FakeStretchRobot:
 class FakeRtdeControl:
     def __init__(self):
         self.calls = []
+        self.watchdog_hz, self.kicks = None, 0
+
+    def setWatchdog(self, min_frequency):
+        self.watchdog_hz = min_frequency
+        return True
+
+    def kickWatchdog(self):
+        self.kicks += 1
+        return True
 
     def speedJ(self, qd, acceleration, time):
         self.calls.append(("speedJ", list(qd), acceleration, time))
+        return True
 
     def speedStop(self, a):
         self.calls.append(("speedStop", a))
+        return True
 
     def stopScript(self):
         self.calls.append(("stopScript",))
