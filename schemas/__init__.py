@@ -16,6 +16,7 @@ from schemas.humans import (
 )
 from schemas.keys import MESSAGE_TYPES, key, key_for, model_for_key
 from schemas.mission import MissionEvent
+from schemas.mocap import MocapBasePose
 from schemas.plan import HumanTrajectory, LevelStats, Plan, SolverStats
 from schemas.robot import RobotCommand, RobotState, SafetyStatus
 from schemas.status import ServiceHeartbeat
@@ -46,5 +47,5 @@ __all__ = [
     "WorldObject", "WorldObjects",
     "EEPositionTask", "BasePositionTask", "BaseLineTask", "ArmPostureTask", "TaskSpec", "TaskHierarchy",
     "HumanTrajectory", "LevelStats", "SolverStats", "Plan",
-    "MissionEvent", "ServiceHeartbeat",
+    "MissionEvent", "ServiceHeartbeat", "MocapBasePose",
 ]  # fmt: skip
