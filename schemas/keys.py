@@ -10,6 +10,7 @@ import re
 from schemas.base import Message
 from schemas.humans import HumanDetections, HumanPredictions, HumanTracks
 from schemas.mission import MissionEvent
+from schemas.mocap import MocapBasePose
 from schemas.plan import Plan
 from schemas.robot import RobotCommand, RobotState, SafetyStatus
 from schemas.status import ServiceHeartbeat
@@ -29,7 +30,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         RobotState, RobotCommand, SafetyStatus,
         HumanDetections, HumanTracks, HumanPredictions,
         WorldGroundTruth, WorldClock, StaticObstacles, WorldObjects,
-        TaskHierarchy, Plan, MissionEvent, ServiceHeartbeat,
+        TaskHierarchy, Plan, MissionEvent, ServiceHeartbeat, MocapBasePose,
     )
 }  # fmt: skip
 

@@ -17,6 +17,7 @@ from schemas import (
     LevelStats,
     Message,
     MissionEvent,
+    MocapBasePose,
     Plan,
     RobotCommand,
     RobotState,
@@ -115,4 +116,5 @@ def examples() -> dict[str, Message]:
             stamp_ns=STAMP, service="tracker", pid=4242, state="running", uptime_s=12.5,
             rx_ok={"humans/detections": 120}, rx_rejected={"humans/detections": 1},
         ),
+        "MocapBasePose": MocapBasePose(stamp_ns=STAMP, body="stretch", pose=[1.0, -0.5, 0.3], height=1.1),
     }  # fmt: skip
