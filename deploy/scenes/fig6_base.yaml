@@ -1,9 +1,10 @@
 # Paper Fig. 6 (Section V-B): pick and place among people. A room of 8 m x 6 m centred on the
 # origin; the robot starts on the left (x = -3), picks the red hat from the far-right corner, places
-# it on the near-right side and drives back to its start. One or two people stand at the edges and
-# cross to the opposite side of the room each time the robot sets off on a new leg (mission events
-# "started" and "task_switched"), crossing its path at the room centre; they avoid each other and
-# the robot (RVO2 "reactive" walkers).
+# it on the near-right side and drives back to its start. One or two people stand at the room's long
+# walls and cross to the opposite wall each time the robot sets off on a new leg (mission events
+# "started" and "task_switched"), crossing its path; they avoid each other and the robot, arm
+# included (RVO2 "reactive" walkers). The release delays are timed to the Ridgeback-UR10 (0.5 m/s);
+# the Stretch 3 scenes (0.2 m/s) delay them so that the people still meet it on its way.
 # Variants: fig6_{stretch,ridgeback}_{1,2}h.yaml.
 robot:
   name: stretch3
@@ -17,8 +18,9 @@ world:
     # across the room along y, through the middle of the start -> pick and place -> end legs
     h1: {kind: reactive, start: [0.5, -2.5], waypoints: [[0.5, 2.5], [0.5, -2.5]], route: on_event,
          release_on: [started, task_switched], speed: 0.6, release_delay_s: 1.0}
-    # along x, through the pick -> place leg and the room centre
-    h2: {kind: reactive, start: [3.5, -0.5], waypoints: [[-1.5, 0.5], [3.5, -0.5]], route: on_event,
+    # the other way, from the far wall to the near one and back, across the start -> pick and place -> end
+    # legs nearer the start (both cross the whole room and stop at a wall, never on the robot's way)
+    h2: {kind: reactive, start: [-0.8, 2.6], waypoints: [[-0.8, -2.6], [-0.8, 2.6]], route: on_event,
          release_on: [started, task_switched], speed: 0.6, release_delay_s: 1.5, enabled: false}
   obstacles:
     pillar: {center: [-1.5, -2.2], radius: 0.25}

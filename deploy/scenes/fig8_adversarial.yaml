@@ -2,10 +2,12 @@
 # 6 m room and must reach the right side (x = +3); a person starting right there walks straight at
 # the robot (RVO2 "adversarial" walker: heads for the robot's base, avoids only at the last moment),
 # forcing it to back away. As a person who does this would, they stop at a short personal distance
-# (crowd.adversary_standoff: 0.45 m between their body and the robot's footprint, arm included; they
-# follow when the robot backs off), block the robot for block_s = 6 s from when they first got there,
-# then give up and walk off towards the far wall (waypoint), out of the robot's way. The robot must
-# retreat without contact and then resume towards its target: Study C reports whether and when.
+# (crowd.adversary_standoff: 0.45 m between their body and the robot's footprint, arm included; beyond
+# the plan's 0.1 m margin) and follow when the robot backs off. They stay as long as the robot keeps
+# yielding and move on once it has not backed away for leave_when_unyielding_s = 2 s (or, at the latest,
+# block_s = 30 s after first reaching it: the cap), walking off towards the far wall (waypoint). So a
+# robot that keeps retreating keeps the person on it, one that holds its ground sends them on their way:
+# Study C reports whether and when each method resumes towards its target.
 # (adversary_standoff 0, block_s unset: a person who pushes on until they touch the robot, forever.)
 robot:
   name: stretch3
@@ -17,7 +19,8 @@ world:
   mocap: {rate_hz: 50, noise_std: 0.01, dropout: 0.0}
   crowd: {adversary_standoff: 0.45}
   walkers:
-    adversary: {kind: adversarial, start: [3.0, 0.2], speed: 0.6, start_delay_s: 2.0, block_s: 6.0,
+    adversary: {kind: adversarial, start: [3.0, 0.2], speed: 0.6, start_delay_s: 2.0, block_s: 30.0,
+                leave_when_unyielding_s: 2.0,
                 waypoints: [[1.5, 2.6]], route: once}
   obstacles: {}
   objects: {}

@@ -64,6 +64,9 @@ class WalkerConfig(_Section):
     block_s: float | None = Field(
         default=None, ge=0, description="adversarial: after blocking the robot this long (from first reaching its "
                                         "standoff) walk the waypoints instead (none: stand); default never")
+    leave_when_unyielding_s: float | None = Field(
+        default=None, gt=0, description="adversarial: once at the robot, give up as soon as the robot has not backed "
+                                        "away from them for this long (it stopped yielding); block_s is then the cap")
     release_on: list[MissionEventKind] = Field(
         default_factory=lambda: ["started", "task_switched"], description="on_event: mission events that release"
     )
@@ -80,7 +83,7 @@ class WalkerConfig(_Section):
             name=name, start=tuple(self.start), waypoints=tuple(tuple(w) for w in self.waypoints), kind=self.kind,
             speed=self.speed, radius=self.radius, route=self.route, start_delay_s=self.start_delay_s,
             dwell_s=self.dwell_s, release_delay_s=self.release_delay_s, arrive_tol=self.arrive_tol,
-            block_s=self.block_s,
+            block_s=self.block_s, leave_when_unyielding_s=self.leave_when_unyielding_s,
         )  # fmt: skip
 
 

@@ -8,8 +8,10 @@ must not be judged against itself. Three presets, built from two independent cho
 - ``reactive``: follows its route and avoids the other people and the robot (RVO2);
 - ``adversarial``: walks straight at the robot's base and avoids only at the last moment (RVO2). It
   stops ``CrowdConfig.adversary_standoff`` short of the robot's footprint (walking on when the robot
-  backs away), and after blocking the robot for ``block_s`` (counted from when it first got there) it
-  gives up and walks its waypoints like a reactive walker (no waypoints: it stands where it is).
+  backs away). With ``leave_when_unyielding_s`` it stays as long as the robot keeps backing away and
+  gives up once the robot has not backed away (faster than :data:`YIELDING_SPEED`) for that long;
+  after ``block_s`` (counted from when it first got there: the cap) it gives up anyway. Giving up, it
+  walks its waypoints like a reactive walker (no waypoints: it stands where it is).
 
 Routes: ``once``, ``loop`` and ``pingpong`` walk the waypoints on their own; ``on_event`` walks to
 the next waypoint (cyclically) each time :meth:`Crowd.release` is called and then stands there, so
@@ -41,6 +43,8 @@ WalkerKind = Literal["scripted", "reactive", "adversarial"]
 PERSONAL_SPACE_M = 0.15
 #: An adversary within this of its standoff counts as having reached the robot (its block timer starts), m.
 ADVERSARY_REACHED_M = 0.05
+#: The robot backs away from an adversary (yields) while its base moves away from them faster than this, m/s.
+YIELDING_SPEED = 0.02
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,7 @@ class WalkerSpec:
     release_delay_s: float = 0.0  # on_event: wait this long after each release before walking
     arrive_tol: float = 0.1  # m: a waypoint counts as reached within this distance
     block_s: float | None = None  # adversarial: give up this long after first reaching the robot (None: never)
+    leave_when_unyielding_s: float | None = None  # adversarial: give up once the robot stopped yielding this long
 
     def __post_init__(self) -> None:
         if not (self.speed > 0 and self.radius > 0 and math.isfinite(self.speed)):
@@ -71,6 +76,9 @@ class WalkerSpec:
             raise ValueError(f"walker {self.name!r}: a {self.kind} walker needs waypoints")
         if self.block_s is not None and not (self.block_s >= 0 and math.isfinite(self.block_s)):
             raise ValueError(f"walker {self.name!r}: block_s must be >= 0 (or None), got {self.block_s}")
+        unyielding = self.leave_when_unyielding_s
+        if unyielding is not None and not (unyielding > 0 and math.isfinite(unyielding)):
+            raise ValueError(f"walker {self.name!r}: leave_when_unyielding_s must be > 0 (or None), got {unyielding}")
 
     @property
     def reacts(self) -> bool:
@@ -113,6 +121,7 @@ class _Walker:
     wait_s: float = 0.0
     finished: bool = False
     blocking_since: float | None = None  # adversarial: when it first reached the robot, s
+    yielded_at: float | None = None  # adversarial: when the robot last backed away from it while blocked, s
     gave_up: bool = False  # adversarial: stopped blocking, walks its waypoints now
 
 
@@ -188,7 +197,19 @@ class Crowd:
         return float(np.min(np.hypot(c[:, 0] - xy[0], c[:, 1] - xy[1]) - c[:, 2]) - radius)
 
     # ------------------------------------------------------------------ step
-    def _preferred_velocity(self, w: _Walker, robot_xy: np.ndarray) -> np.ndarray:
+    def _robot_stopped_yielding(self, w: _Walker, here: np.ndarray, robot_xy: np.ndarray,
+                                robot_velocity: np.ndarray) -> bool:
+        """An adversary at the robot: has the robot not backed away from it for ``leave_when_unyielding_s``?"""
+        patience = w.spec.leave_when_unyielding_s
+        if patience is None or w.blocking_since is None:
+            return False
+        away = robot_xy - here
+        if float(np.dot(robot_velocity, away / max(np.linalg.norm(away), 1e-9))) > YIELDING_SPEED:
+            w.yielded_at = self.time_s
+        return self.time_s - max(w.blocking_since, w.yielded_at or w.blocking_since) >= patience
+
+    def _preferred_velocity(self, w: _Walker, robot_xy: np.ndarray,
+                            robot_velocity: np.ndarray | None = None) -> np.ndarray:
         spec = w.spec
         here = np.array(self._xy(w.agent))
         if w.wait_s > 0 or w.finished:
@@ -198,8 +219,11 @@ class Crowd:
             gap = self.robot_gap(here, spec.radius)
             if gap <= self.config.adversary_standoff + ADVERSARY_REACHED_M and w.blocking_since is None:
                 w.blocking_since = self.time_s
-            if spec.block_s is not None and w.blocking_since is not None and \
-                    self.time_s - w.blocking_since >= spec.block_s:
+            capped = spec.block_s is not None and w.blocking_since is not None and \
+                self.time_s - w.blocking_since >= spec.block_s
+            unyielding = self._robot_stopped_yielding(
+                w, here, robot_xy, np.zeros(2) if robot_velocity is None else robot_velocity)
+            if capped or unyielding:
                 w.gave_up = True  # walks its waypoints from now on (none: stands where it is)
                 w.finished = not spec.waypoints
                 return np.zeros(2)
@@ -287,7 +311,7 @@ class Crowd:
         self._robot_circles = np.array(circles, dtype=float).reshape(-1, 3)
         prefs = []
         for w in self._walkers:
-            pref = self._preferred_velocity(w, robot_xy)
+            pref = self._preferred_velocity(w, robot_xy, robot_velocity)
             if w.spec.reacts and np.any(pref):
                 angle = self._rng.uniform(0.0, 2.0 * math.pi)
                 pref = pref + self.config.perturbation * self._rng.random() * np.array([math.cos(angle), math.sin(angle)])

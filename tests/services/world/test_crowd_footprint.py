@@ -95,6 +95,48 @@ def test_an_adversary_follows_a_retreating_robot_and_one_without_block_s_never_g
         WalkerSpec("x", start=(0, 0), kind="adversarial", block_s=-1.0)
 
 
+def _drive(crowd: Crowd, seconds: float, robot_xy, velocity) -> tuple[np.ndarray, np.ndarray]:
+    """Step with the robot moving at ``velocity`` from ``robot_xy``: (walker track, robot track)."""
+    xy, v = np.array(robot_xy, dtype=float), np.asarray(velocity, dtype=float)
+    walker, robot = [], []
+    for _ in range(int(round(seconds / crowd.config.dt))):
+        crowd.step(xy, v)
+        xy = xy + crowd.config.dt * v
+        walker.append(crowd.positions()[0].copy())
+        robot.append(xy.copy())
+    return np.array(walker), np.array(robot)
+
+
+def test_an_adversary_stays_while_the_robot_retreats_and_leaves_once_it_stops_yielding():
+    spec = WalkerSpec("x", start=(2.0, 0.0), kind="adversarial", speed=0.6, block_s=30.0, leave_when_unyielding_s=2.0,
+                      waypoints=((2.0, 3.0),), route="once")  # fmt: skip
+    crowd = Crowd([spec], robot_radius=0.3, config=CrowdConfig(adversary_standoff=0.5))
+    _drive(crowd, 4.0, (0.0, 0.0), (0.0, 0.0))  # it walks up and stops at its standoff (~2 s in)
+    assert crowd.robot_gap(crowd.positions()[0], 0.3) == pytest.approx(0.5, abs=0.06)
+    # the robot backs away at 0.1 m/s for 10 s: the person follows the whole time
+    walker, robot = _drive(crowd, 10.0, (0.0, 0.0), (-0.1, 0.0))
+    assert walker[-1, 0] < 1.5 - 0.8
+    assert crowd.robot_gap(walker[-1], 0.3) == pytest.approx(0.5, abs=0.08)
+    # the robot holds its ground: 2 s later the person gives up and walks to their waypoint
+    walker, _ = _drive(crowd, 1.5, robot[-1], (0.0, 0.0))
+    assert crowd.robot_gap(walker[-1], 0.3) == pytest.approx(0.5, abs=0.08)  # not yet
+    walker, _ = _drive(crowd, 8.0, robot[-1], (0.0, 0.0))
+    assert np.allclose(walker[-1], (2.0, 3.0), atol=0.15)
+    with pytest.raises(ValueError, match="leave_when_unyielding_s"):
+        WalkerSpec("x", start=(0, 0), kind="adversarial", leave_when_unyielding_s=0.0)
+
+
+def test_an_adversary_facing_a_robot_that_never_stops_yielding_leaves_at_its_cap():
+    spec = WalkerSpec("x", start=(1.5, 0.0), kind="adversarial", speed=0.6, block_s=6.0, leave_when_unyielding_s=2.0,
+                      waypoints=((-3.0, 3.0),), route="once")  # fmt: skip
+    crowd = Crowd([spec], robot_radius=0.3, config=CrowdConfig(adversary_standoff=0.5))
+    _drive(crowd, 2.0, (0.0, 0.0), (0.0, 0.0))
+    walker, robot = _drive(crowd, 5.0, (0.0, 0.0), (-0.15, 0.0))  # retreating: still there
+    assert crowd.robot_gap(walker[-1], 0.3) == pytest.approx(0.5, abs=0.08)
+    walker, _ = _drive(crowd, 6.0, robot[-1], (-0.15, 0.0))  # still retreating, but the 6 s cap ran out
+    assert crowd.robot_gap(walker[-1], 0.3) > 1.0
+
+
 def test_world_people_avoid_the_stretch_arm_reaching_out_over_their_path():
     # the Stretch stands at the origin facing +x, its arm reaching out to -y; a reactive walker
     # crosses along y = -0.75, clear of the base disc but through where the gripper is

@@ -1,10 +1,12 @@
 """The scene's world section: defaults, derived rates, clear errors, and every shipped scene file."""
 
+import numpy as np
 import pytest
 import yaml
 
 from services.scene import SCENES_DIR, SceneError, load_scene
 from services.world.config import WorldSection, load_world
+from services.world.crowd import Crowd, CrowdConfig
 from services.world.sim import WorldSim
 
 WALKER = {"start": [0.0, 0.0], "waypoints": [[1.0, 0.0]]}
@@ -79,3 +81,32 @@ def test_the_paper_variants_differ_in_their_people():
         "stretch3", "ridgeback_ur10"}
     adversary = load_world("fig8_adversarial")[0].enabled_walkers()
     assert [w.kind for _, w in adversary] == ["adversarial"]
+
+
+def _closest_approaches(scene: str, seconds: float = 30.0) -> dict[str, tuple[float, float]]:
+    """Each person's closest approach (m, between bodies) to the Stretch 3 driving its Fig. 3 reference,
+    x = -3 + 0.2 t along y = 0 (base disc 0.3 m; arm held out to -y, a 0.1 m disc at y = -0.81), and when."""
+    world, _ = load_world(scene)
+    crowd = Crowd(world.walker_specs(), robot_radius=0.3, footprint_radii=(0.1,), config=CrowdConfig(dt=0.05))
+    names = [name for name, _ in world.enabled_walkers()]
+    best = {name: (np.inf, np.nan) for name in names}
+    for k in range(int(seconds / 0.05)):
+        t = k * 0.05
+        base = np.array([-3.0 + 0.2 * t, 0.0])
+        arm = base + (0.0, -0.81)
+        crowd.step(base, (0.2, 0.0), (arm[None], np.array([[0.2, 0.0]])))
+        for name, xy in zip(names, crowd.positions()):
+            gap = min(np.linalg.norm(xy - base) - 0.3, np.linalg.norm(xy - arm) - 0.1) - 0.3
+            if gap < best[name][0]:
+                best[name] = (gap, t)
+    return best
+
+
+def test_the_fig3_people_meet_the_robot_on_its_way():
+    # without meeting it there is no conflict between the two tasks (a Study A without one measures nothing):
+    # everyone comes within 0.3 m of the robot driving its reference (their own avoidance included: they
+    # keep 0.15 m of personal space), h1 first
+    approaches = _closest_approaches("fig3_cup_3h")
+    assert all(gap < 0.3 for gap, _ in approaches.values()), approaches
+    assert approaches["h1"][1] < min(approaches["h2"][1], approaches["h3"][1]), approaches
+    assert _closest_approaches("fig3_banner_3h") == approaches  # the same people in both tasks
