@@ -47,3 +47,13 @@ bench: setup
 .PHONY: soak
 soak: setup
 	$(PY) -m bench.soak $(ARGS)
+
+# The container image for real (as root): builds deploy/Dockerfile with podman (a Debian base image made with
+# debootstrap when no registry is reachable) and runs docker-compose.yml's router and driver as two containers
+# talking over Zenoh. Minutes, so not in `make test` (numbers in deploy/README.md).
+IMAGE_TOOLS := podman uidmap slirp4netns fuse-overlayfs runc netavark aardvark-dns containernetworking-plugins iptables debootstrap
+.PHONY: test-images
+test-images: setup
+	@command -v podman >/dev/null && command -v debootstrap >/dev/null \
+	  || (apt-get update -q && apt-get install -y -q --no-install-recommends $(IMAGE_TOOLS))
+	SM2ITH_TEST_IMAGES=1 $(PY) -m pytest -q -s tests/deploy $(ARGS)

@@ -34,14 +34,17 @@ vars:
   GRACE_S: "30"          # lockstep: wall seconds the world waits for an answer before advancing degraded
   STEPS: "0"             # stop the world after this many control periods (0: no limit)
   RUN_DIR: runs/latest   # the session folder (set by `make run`)
+  CLOCK: sim             # the services' clock: sim (the world's) | real (hardware, no world)
+  DRIVER_BACKEND: sim    # the driver's plant: sim | stretch | ridgeback_ur10 (hardware: run without the world)
 env:
   SM2ITH_ROBOT_ID: ${ROBOT_ID}
   SM2ITH_CONNECT: tcp/127.0.0.1:${ROUTER_PORT}
-  SM2ITH_CLOCK: sim
+  SM2ITH_CLOCK: ${CLOCK}
 services:
   - name: router
     module: services.router
-    args: [--listen, "tcp/127.0.0.1:${ROUTER_PORT}", --clock, real]
+    args: [--clock, real]
+    env: {SM2ITH_LISTEN: "tcp/127.0.0.1:${ROUTER_PORT}"}   # wiring is env: docker-compose.yml sets its own
     ready_tcp: 127.0.0.1:${ROUTER_PORT}
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: evaluator
@@ -62,7 +65,7 @@ services:
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: driver
     module: services.driver
-    args: [--scene, "${SCENE}", --safety-monitor, "${MONITOR}"]
+    args: [--scene, "${SCENE}", --backend, "${DRIVER_BACKEND}", --safety-monitor, "${MONITOR}"]
     depends_on: [router]
   - name: tracker
     module: services.tracker

@@ -36,7 +36,7 @@ import yaml
 
 RESTART_POLICIES = ("no", "on-failure", "always")
 _NAME = re.compile(r"[A-Za-z0-9_-]+")
-_VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}")
+VAR_PATTERN = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}")
 _HOST_PORT = re.compile(r"[^\s:]+:\d{1,5}")
 
 
@@ -118,7 +118,7 @@ def substitute(text: str, lookup: Mapping[str, str], where: str) -> str:
             return default
         raise ScenarioError(f"{where}: ${{{name}}} is not set (give --set {name}=..., an env var, or vars:)")
 
-    return _VAR.sub(replace, text)
+    return VAR_PATTERN.sub(replace, text)
 
 
 class _Reader:

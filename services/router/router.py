@@ -11,6 +11,7 @@ from collections.abc import Sequence
 import zenoh
 
 from services.router import __doc__ as ROUTER_DOC
+from services.router.exposure import open_endpoints, open_warning
 from services.runtime import Node, ServiceConfig, run_node, service_parser, zenoh_config
 
 SERVICE = "router"
@@ -70,8 +71,12 @@ class SessionLog:
 
 def serve(node: Node, _args: argparse.Namespace) -> int:
     """Log the listen endpoints, then every session that connects or leaves, until stopped."""
-    listen = json.loads(zenoh_config(node.config).get_json("listen/endpoints"))
+    config = zenoh_config(node.config)
+    listen = json.loads(config.get_json("listen/endpoints"))
     node.log.info("router %s listening on %s", node.session.zid(), listen)
+    exposed = open_endpoints(config, listen)
+    if exposed:
+        node.log.warning("%s", open_warning(exposed))
     sessions = SessionLog(node)
     listener = node.session.info.declare_transport_events_listener(sessions.on_event, history=True)
     node.set_state("running")

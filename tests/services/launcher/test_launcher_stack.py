@@ -137,12 +137,27 @@ def run_launcher(*args: str, timeout: float = 60) -> subprocess.CompletedProcess
 
 
 def test_launcher_cli_runs_the_demo_scenario(free_port):
-    result = run_launcher("deploy/scenarios/demo.yaml", "--duration", "2.5", "--set", f"ROUTER_PORT={free_port()}")
-    out = result.stdout
-    assert result.returncode == 0, out + result.stderr
+    # Stopped by SIGINT once the first message went through (an event, not a duration: on a loaded machine
+    # the services can take longer to start than any fixed --duration).
+    argv = [sys.executable, "-m", "services.launcher", "deploy/scenarios/demo.yaml", "--duration", "600", "--set",
+            f"ROUTER_PORT={free_port()}", "--no-color"]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, cwd=REPO)
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if re.search(r"\[demo_listener\] .*received RobotState #1 ", line):
+                proc.send_signal(signal.SIGINT)
+                break
+        out = "".join(lines) + proc.communicate(timeout=60)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, out
     assert re.search(r"\[demo_listener\] .*received RobotState #1 ", out), out
     assert re.search(r"\[demo_listener\] .*summary: received \d+ RobotState", out)
-    assert "summary of 'demo'" in out and "duration elapsed" in out
+    assert "summary of 'demo'" in out and "SIGINT received" in out
     for name in ("router", "demo_listener", "demo_talker"):
         assert re.search(rf"\n  {name} +pid \d+ +restarts 0  exit code 0", out), f"{name} exited cleanly"
 

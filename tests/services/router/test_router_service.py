@@ -8,8 +8,16 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
+import pytest
+import zenoh
+
+from services.router.exposure import is_local, open_endpoints
 from services.runtime import Node, load_config
+
+REPO = Path(__file__).resolve().parents[3]
+ROBOT_CONFIG = REPO / "deploy" / "zenoh" / "robot.json5"
 
 
 def line_reader(proc: subprocess.Popen) -> queue.Queue:
@@ -44,6 +52,36 @@ def test_router_logs_sessions_and_stops_on_sigterm(router_process):
     out = "".join(seen)
     assert f"listening on ['{endpoint}']" in out
     assert out.count("session connected") == 1 and "SIGTERM received, stopping" in out
+    assert "WITHOUT authentication" not in out, "a loopback-only router is not open to the network"
+
+
+def test_an_open_router_listening_beyond_loopback_warns_naming_the_endpoint(router_process, free_port):
+    exposed = f"tcp/0.0.0.0:{free_port()}"
+    proc, loopback = router_process("--zenoh-config", str(ROBOT_CONFIG), "--listen", exposed)
+    lines, seen = line_reader(proc), []
+    assert wait_line(lines, "WITHOUT authentication", seen), seen
+    warning = seen[-1]
+    assert "WARNING" in warning and exposed in warning and loopback not in warning
+    assert "deploy/SECURITY.md" in warning and "deploy/compose/secure.yml" in warning
+
+
+@pytest.mark.parametrize(("endpoint", "local"), [
+    ("tcp/127.0.0.1:7447", True), ("tcp/127.0.0.2:7447", True), ("tls/localhost:7447", True),
+    ("tcp/[::1]:7447", True), ("unixsock-stream//tmp/z.sock", True), ("tcp/0.0.0.0:7447", False),
+    ("tcp/[::]:7447", False), ("tcp/192.168.1.10:7447#iface=eth0", False), ("tls/robot.local:7447", False),
+])  # fmt: skip
+def test_which_endpoints_are_local(endpoint, local):
+    assert is_local(endpoint) is local
+
+
+def test_only_an_unauthenticated_config_has_open_endpoints():
+    listen = ["tcp/127.0.0.1:7447", "tcp/0.0.0.0:7447"]
+    assert open_endpoints(zenoh.Config.from_file(str(ROBOT_CONFIG)), listen) == ["tcp/0.0.0.0:7447"]
+    secure = zenoh.Config.from_file(str(REPO / "deploy/zenoh/secure/router.json5"))  # mTLS + user/password
+    assert open_endpoints(secure, ["tls/0.0.0.0:7447"]) == []
+    mtls_only = zenoh.Config()
+    mtls_only.insert_json5("transport/link/tls/enable_mtls", "true")
+    assert open_endpoints(mtls_only, listen) == []
 
 
 def test_router_on_a_taken_port_exits_with_a_clear_error(router_process):
