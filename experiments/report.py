@@ -17,7 +17,7 @@ from experiments.metrics import ARRIVAL_M, PERSONAL_SPACE_M, RETREAT_MIN_M, SETT
 from experiments.plots import METHOD_LABELS, ROBOT_LABELS
 from experiments.studies import STUDY_TITLES
 from experiments.table import STEP_COLUMNS, levels, select, values
-from experiments.verdicts import CLAIMS_FILE, evaluate, monitor_of, verdict_table, write_claims
+from experiments.verdicts import CLAIMS_FILE, at_default_ratio, evaluate, monitor_of, verdict_table, write_claims
 
 ROBOTS = ("ridgeback_ur10", "stretch3")
 
@@ -238,6 +238,43 @@ def weight_ratio_table(records: list[dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
+#: Two paired runs are the same run within these (navigation time, s; minimum clearance, m).
+IDENTICAL_TIME_S, IDENTICAL_CLEARANCE_M = 0.1, 0.003
+
+
+def _same_run(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    def close(metric: str, tol: float) -> bool:
+        x, y = a.get(metric), b.get(metric)
+        if x in (None, "") or y in (None, ""):
+            return x in (None, "") and y in (None, "")
+        x, y = float(x), float(y)
+        return (math.isnan(x) and math.isnan(y)) or abs(x - y) <= tol
+
+    time = "nav_time_s" if a.get("success") and b.get("success") else "goal_arrival_s"
+    return close(time, IDENTICAL_TIME_S) and close("min_human_distance_m", IDENTICAL_CLEARANCE_M)
+
+
+def identical_pairs(records: list[dict[str, Any]], other: str) -> tuple[int, int]:
+    """(identical, paired): SM²ITH's runs with a run of ``other`` on the same scene, seed and monitor setting
+    (the weighted sum at its default ratio), and how many of those pairs are the same run."""
+    def key(r: dict[str, Any]) -> tuple:
+        return (r.get("task"), r.get("variant"), r.get("robot"), r.get("n_h"), r.get("seed"), monitor_of(r))
+
+    others = {key(r): r for r in records if r.get("method") == other and at_default_ratio(r)}
+    pairs = [(r, others[key(r)]) for r in records if r.get("method") == "sm2ith" and key(r) in others]
+    return sum(_same_run(a, b) for a, b in pairs), len(pairs)
+
+
+def pairs_table(records: list[dict[str, Any]]) -> list[str]:
+    """Per method compared with SM²ITH: how many paired runs were the same run."""
+    lines = ["| SM²ITH vs | paired runs | identical | share |", "|---|---|---|---|"]
+    for other in ("weighted", "cvmm", "react"):
+        same, n = identical_pairs(records, other)
+        if n:
+            lines.append(f"| {METHOD_LABELS.get(other, other)} | {n} | {same} | {100.0 * same / n:.0f} % |")
+    return (lines if len(lines) > 2 else ["No paired runs."]) + [""]
+
+
 def per_run_table(records: list[dict[str, Any]], metrics: Sequence[str]) -> list[str]:
     head = ["run", "status"] + list(metrics)
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -311,9 +348,12 @@ DEFINITIONS = f"""- **success**: the mission ended with `done` (the sequencer's 
   monitor changed the commanded velocity in one of the driver's 10 ms substeps during it, or, for a driver without
   substep counters, when its safety status was slowing/stopping/stopped then; records from before that count:
   `driver_interventions` / `solver_steps`); `monitor_time_share`: the share of all substeps it changed. Its
-  protective distance assumes a person may walk at the robot at 1.6 m/s (ISO 13855) for the robot's whole stopping
-  time, so it grows with the robot's speed (about 2.2 m for the Stretch 3 at full speed, whose 0.3 m/s² base takes
-  1 s to stop).
+  protective distance (ISO/TS 15066 5.5.4.2.3) takes each person's tracked speed *towards* each body part (plus
+  k σ of its covariance) where the person is tracked and fresh, 1.6 m/s (ISO 13855) where not, over that part's own
+  stopping time. `monitor off` runs have no such layer (the paper's setting).
+- **identical paired runs**: SM²ITH and the other method on the same scene, seed and monitor setting, with
+  navigation (or goal-arrival) times within {IDENTICAL_TIME_S} s and minimum clearances within {IDENTICAL_CLEARANCE_M} m:
+  the same run, whatever the prediction model.
 - **time in personal space** (not in the paper): a person's centre within {PERSONAL_SPACE_M} m of the robot's body.
 - **mean robot-human distance**: the time-mean, over the mission, of the distance from the robot's body (nearest
   collision-sphere surface) to the nearest person's centre.
@@ -389,6 +429,9 @@ def write_report(study: str, records: list[dict[str, Any]], figures: Sequence[Pa
             lines += render(r)
     if study == "A":
         lines += ["## The weighted sum's weight ratio", ""] + weight_ratio_table(records)
+    lines += ["## Identical paired runs", "", f"The same scene and seed run by SM²ITH and another method; identical: "
+              f"times within {IDENTICAL_TIME_S} s and minimum clearances within {IDENTICAL_CLEARANCE_M} m.", ""]
+    lines += pairs_table(records)
     lines += ["## Per-group medians", ""] + median_table(study, records)
     lines += ["## Control steps by what they executed", ""] + step_table(records)
     if study == "C":

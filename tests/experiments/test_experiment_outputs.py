@@ -147,3 +147,19 @@ def test_report_only_rebuilds_from_metrics_csv_and_keeps_the_suite_wall_time(tmp
     with pytest.raises(SystemExit) as exc:
         main(["--report-only", "--study", "A", "--out", str(tmp_path)])  # A was never run there
     assert exc.value.code == 2
+
+
+def test_identical_paired_runs_are_counted_per_scene_seed_and_monitor():
+    from experiments.report import identical_pairs
+
+    def run(method, seed, nav, clearance, monitor="on", **extra):
+        return {"method": method, "task": "pick_place", "variant": "", "robot": "stretch3", "n_h": 1, "seed": seed,
+                "monitor": monitor, "success": True, "nav_time_s": nav, "min_human_distance_m": clearance} | extra
+
+    records = [run("sm2ith", 0, 30.0, 0.50), run("cvmm", 0, 30.05, 0.502),  # the same run
+               run("sm2ith", 1, 30.0, 0.50), run("cvmm", 1, 31.0, 0.50),  # 1 s apart
+               run("sm2ith", 2, 30.0, 0.50), run("cvmm", 2, 30.0, 0.40),  # another clearance
+               run("sm2ith", 0, 30.0, 0.50, "off"),  # no CVMM run to pair with
+               run("weighted", 0, 30.0, 0.50, weight_ratio=3.0)]  # not the default ratio: not a pair
+    assert identical_pairs(records, "cvmm") == (1, 3)
+    assert identical_pairs(records, "weighted") == (0, 0)
