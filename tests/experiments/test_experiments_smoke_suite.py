@@ -21,10 +21,11 @@ from experiments.table import read_csv
 REPO = Path(__file__).resolve().parents[2]
 
 STUDIES = ("A", "B", "C", "sweep")
-SUITE_TIMEOUT_S = 540
+SUITE_TIMEOUT_S = 900  # a cap for a hung suite, not a speed check (5 runs, 2 at a time; ~9 min at a load of 11 on 2 cores)
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(SUITE_TIMEOUT_S + 60)
 def test_smoke_suite_runs_every_study_and_writes_its_outputs(tmp_path):
     out = tmp_path / "experiments"
     proc = subprocess.run([sys.executable, "-m", "experiments", "--preset", "smoke", "--jobs", "2", "--out", str(out)],
