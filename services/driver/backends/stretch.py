@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 from collections.abc import Callable
 
 import numpy as np
@@ -53,6 +54,16 @@ INSTALL_HINT = (
     "and run the driver on the Stretch's own computer (stretch_body talks to the motors over the robot's USB "
     "bus); use --backend sim elsewhere"
 )
+
+
+def fleet_hint() -> str:
+    """How to point stretch_body at the robot's parameter files, with what the environment has now."""
+    path, fleet_id = os.environ.get("HELLO_FLEET_PATH"), os.environ.get("HELLO_FLEET_ID")
+    return (
+        "set HELLO_FLEET_PATH to the robot's stretch_user directory (e.g. ~/stretch_user) and HELLO_FLEET_ID to its "
+        "fleet id (e.g. stretch-se3-3001), so that $HELLO_FLEET_PATH/$HELLO_FLEET_ID holds its calibration and "
+        f"stretch_*_params.yaml files (now HELLO_FLEET_PATH={path!r}, HELLO_FLEET_ID={fleet_id!r})"
+    )
 
 
 def enable_velocity_watchdogs(hw) -> list[str]:
@@ -122,12 +133,14 @@ def connect_stretch(robot, start_pose, importer: Callable[[str], object] = impor
     """Start the Stretch through stretch_body; :class:`BackendUnavailable` says why it cannot."""
     try:
         stretch_robot = importer("stretch_body.robot")
-    except Exception as exc:  # ImportError, or a broken install (its parameter files missing...)
+    except ImportError as exc:
         raise BackendUnavailable(f"the stretch backend needs hello-robot-stretch-body ({exc!r}): {INSTALL_HINT}") from None
+    except (Exception, SystemExit) as exc:  # its import reads the fleet files: KeyError, or sys.exit(1) if absent
+        raise BackendUnavailable(f"stretch_body cannot load this robot's parameters ({exc!r}): {fleet_hint()}") from None
     try:
         hw = stretch_robot.Robot()
         started = hw.startup()
-    except Exception as exc:  # stretch_body raises assorted errors when the USB devices are absent
+    except (Exception, SystemExit) as exc:  # stretch_body raises (or exits) in assorted ways without its USB devices
         raise BackendUnavailable(f"stretch_body could not open the robot ({exc!r}): {INSTALL_HINT}") from None
     if not started:
         try:

@@ -184,6 +184,23 @@ def test_a_stretch_body_without_set_gains_is_not_driven():
     assert hw.stopped
 
 
+@pytest.mark.parametrize("failure", [KeyError("HELLO_FLEET_PATH"), SystemExit(1)])
+def test_stretch_body_without_its_fleet_files_is_a_clear_unavailable(failure, monkeypatch):
+    # stretch_body reads $HELLO_FLEET_PATH/$HELLO_FLEET_ID at import: a KeyError without the variables, and
+    # sys.exit(1) ("Calibration directory missing") without the directory, which must not end the driver
+    monkeypatch.setenv("HELLO_FLEET_PATH", "/nonexistent/stretch_user")
+    monkeypatch.delenv("HELLO_FLEET_ID", raising=False)
+
+    def importer(name):
+        raise failure
+
+    with pytest.raises(BackendUnavailable) as exc:
+        connect_stretch(robots.get_robot("stretch3"), (0, 0, 0), importer=importer)
+    text = str(exc.value)
+    assert "HELLO_FLEET_PATH='/nonexistent/stretch_user'" in text and "HELLO_FLEET_ID=None" in text
+    assert "calibration" in text
+
+
 # ---------------------------------------------------------------- install hints name the extras
 def test_missing_sdks_name_the_project_extras():
     def missing(name):
