@@ -94,7 +94,8 @@ def make_backend(args: argparse.Namespace, model, q0: np.ndarray, node: Node):
     from services.driver.backends.ridgeback_ur10 import connect_ridgeback_ur10
 
     return connect_ridgeback_ur10(model, q0[:3], node.session, ur_ip=args.ur_ip, cmd_vel_key=args.cmd_vel_key,
-                                  odom_key=args.odom_key, odom_timeout_s=args.odom_timeout_s)  # fmt: skip
+                                  odom_key=args.odom_key, odom_timeout_s=args.odom_timeout_s,
+                                  control_rate_hz=args.rate_hz)  # fmt: skip
 
 
 class DriverService:
