@@ -29,12 +29,13 @@ events_logger = "file"
 DEBIAN_BASE = "localhost/sm2ith-base:bookworm"
 CA_BUNDLE = "/etc/ssl/certs/ca-certificates.crt"
 TOOLS = ("podman", "debootstrap")
-_COMPOSE_VAR = re.compile(r"\$\{[A-Za-z_][A-Za-z0-9_]*:-([^}]*)\}")
+_COMPOSE_VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*):-([^}]*)\}")
 
 
-def compose_default(value: str) -> str:
-    """A compose value with every ``${VAR:-default}`` at its default and ``$$`` unescaped."""
-    return _COMPOSE_VAR.sub(lambda m: m.group(1), value).replace("$$", "$")
+def compose_value(value: str, variables: Mapping[str, str]) -> str:
+    """A compose value as compose interpolates it: ``${VAR:-default}`` from ``variables`` or its default,
+    ``$$`` unescaped."""
+    return _COMPOSE_VAR.sub(lambda m: variables.get(m.group(1)) or m.group(2), value).replace("$$", "$")
 
 
 def debian_mirror() -> str:

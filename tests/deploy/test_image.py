@@ -18,7 +18,7 @@ import pytest
 from schemas import RobotState
 from services.launcher.compose import Generator
 from services.runtime import Node, load_config
-from tests.deploy.podman_kit import DEBIAN_BASE, TOOLS, Podman, compose_default
+from tests.deploy.podman_kit import DEBIAN_BASE, TOOLS, Podman, compose_value
 from tests.testkit import Inbox, free_port, wait_for
 
 TAG = "localhost/sm2ith:test-images"
@@ -51,10 +51,15 @@ def image(podman: Podman) -> str:
     return TAG
 
 
+#: Compose variables of the run: no world here, so the driver keeps real time (as on hardware).
+VARIABLES = {"CLOCK": "real"}
+
+
 def service(name: str) -> tuple[list[str], dict[str, str]]:
-    """docker-compose.yml's command and environment of ``name``, at the default variables."""
+    """docker-compose.yml's command and environment of ``name``, interpolated with :data:`VARIABLES`."""
     svc = Generator().base()["services"][name]
-    return [compose_default(a) for a in svc["command"]], {k: compose_default(v) for k, v in svc["environment"].items()}
+    return ([compose_value(a, VARIABLES) for a in svc["command"]],
+            {k: compose_value(v, VARIABLES) for k, v in svc["environment"].items()})  # fmt: skip
 
 
 def test_the_compose_router_and_driver_talk_over_zenoh_in_two_containers(podman: Podman, image: str) -> None:
@@ -64,6 +69,7 @@ def test_the_compose_router_and_driver_talk_over_zenoh_in_two_containers(podman:
     router = podman.start("router", image, router_cmd, router_env, network, publish=[f"127.0.0.1:{port}:7447"])
     driver_cmd, driver_env = service("driver")
     assert driver_env["SM2ITH_CONNECT"] == "tcp/router:7447"  # by its compose service name, across containers
+    assert driver_env["SM2ITH_CLOCK"] == "real"
     driver = podman.start("driver", image, driver_cmd, driver_env, network)
 
     states = Inbox()
