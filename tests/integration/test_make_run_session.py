@@ -20,7 +20,7 @@ def test_make_run_session_leaves_a_folder_and_prints_the_summary(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "services.evaluator.session", "--runs-dir", str(runs), "--no-color",
          "--set", f"ROUTER_PORT={free_port()}", "--set", "SCENE=fig6_ridgeback_1h", "--set", "MAX_HUMANS=1"],
-        cwd=REPO, capture_output=True, text=True, timeout=300,
+        cwd=REPO, capture_output=True, text=True, timeout=540,  # a cap for a hung run (297 s seen at a load of 11)
     )  # fmt: skip
     out = result.stdout
     assert result.returncode == 0, out[-6000:] + result.stderr[-2000:]
