@@ -31,7 +31,7 @@
 # Needs: openssl (1.1.1 or 3.x), sed, mkdir, chmod. Keys are ECDSA P-256.
 set -euo pipefail
 
-DEFAULT_IDENTITIES=(controller driver world tracker predictor sequencer recorder viz evaluator)
+DEFAULT_IDENTITIES=(controller driver world tracker predictor sequencer recorder viz evaluator mocap)
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 TEMPLATES="$REPO/deploy/zenoh/secure"
 OUTDIR="$REPO/deploy/certs/generated"

@@ -45,3 +45,7 @@ services:
   world:
     environment: {SM2ITH_ZENOH_CONFIG: /app/deploy/certs/generated/zenoh/world.json5, SM2ITH_CONNECT: 'tls/router:7447'}
     volumes: ['./deploy/certs/generated:/app/deploy/certs/generated:ro']
+
+  mocap:
+    environment: {SM2ITH_ZENOH_CONFIG: /app/deploy/certs/generated/zenoh/mocap.json5, SM2ITH_CONNECT: 'tls/127.0.0.1:7447'}
+    volumes: ['./deploy/certs/generated:/app/deploy/certs/generated:ro']

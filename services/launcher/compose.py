@@ -154,9 +154,9 @@ class Generator:
 
     def secure(self) -> dict[str, Any]:
         services = {}
-        for spec in self.parsed.services:
-            placement = PLACEMENTS[spec.name]
-            services[spec.name] = {"environment": wiring(spec.name, placement, secure=True), "volumes": [CERTS_VOLUME]}
+        placed = [(spec.name, PLACEMENTS[spec.name]) for spec in self.parsed.services]
+        for name, placement in placed + [(e.name, e.placement) for e in EXTRA_SERVICES]:
+            services[name] = {"environment": wiring(name, placement, secure=True), "volumes": [CERTS_VOLUME]}
         return {"services": services}
 
     def exit_with(self) -> str:
