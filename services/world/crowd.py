@@ -6,7 +6,8 @@ must not be judged against itself. Three presets, built from two independent cho
 - ``scripted``: follows its waypoint route at its speed and ignores everyone (the paper's instructed
   walkers of Figs. 3 and 6);
 - ``reactive``: follows its route and avoids the other people and the robot (RVO2);
-- ``adversarial``: walks straight at the robot's base and avoids only at the last moment (RVO2). It
+- ``adversarial``: walks straight at the robot's base and, while blocking it, holds its ground: it
+  does not step aside for the robot (its RVO2 avoidance is overridden, as a scripted walker's). It
   stops ``CrowdConfig.adversary_standoff`` short of the robot's footprint (walking on when the robot
   backs away). With ``leave_when_unyielding_s`` it stays as long as the robot keeps backing away and
   gives up once the robot has not backed away (faster than :data:`YIELDING_SPEED`) for that long;
@@ -239,6 +240,12 @@ class Crowd:
             return np.zeros(2)
         return offset / dist * min(spec.speed, dist / self.config.dt)
 
+    @staticmethod
+    def _holds_ground(w: _Walker) -> bool:
+        """An adversary that has not given up goes where it wants, whoever is in the way (the robot must do
+        the avoiding: RVO2 would have it step aside)."""
+        return w.spec.kind == "adversarial" and not w.gave_up
+
     def release(self, names: Iterable[str] | None = None) -> list[str]:
         """Send every ``on_event`` walker on to its next waypoint (cyclically; an ``on_event`` adversary
         starts chasing the robot); only those in ``names`` if given. The names of the walkers released."""
@@ -320,7 +327,7 @@ class Crowd:
         before = [np.array(self._xy(w.agent)) for w in self._walkers]
         self._sim.do_step()
         for w, pref, p0 in zip(self._walkers, prefs, before):
-            if not w.spec.reacts:  # scripted walkers ignore everyone: override RVO2's avoidance
+            if not w.spec.reacts or self._holds_ground(w):  # override RVO2's avoidance
                 self._sim.set_agent_position(w.agent, tuple(map(float, (p0 + self.config.dt * pref))))
                 self._sim.set_agent_velocity(w.agent, tuple(map(float, pref)))
         self.time_s += self.config.dt

@@ -107,11 +107,25 @@ def _drive(crowd: Crowd, seconds: float, robot_xy, velocity) -> tuple[np.ndarray
     return np.array(walker), np.array(robot)
 
 
+def test_an_adversary_holds_its_ground_where_a_reactive_walker_steps_aside():
+    # the robot drives at a person standing a little off its way: a reactive walker steps aside, an adversary
+    # (who walks at the robot and stops at its standoff) lets the robot come closer than that instead
+    spec = WalkerSpec("x", start=(1.5, -0.1), kind="reactive", speed=0.6, waypoints=((1.5, -0.1),), route="once")
+    crowd = Crowd([spec], robot_radius=0.3, config=CrowdConfig(adversary_standoff=0.5))
+    walker, _ = _drive(crowd, 4.5, (-1.0, 0.0), (0.4, 0.0))
+    assert np.max(np.linalg.norm(walker - (1.5, -0.1), axis=1)) > 0.1
+    spec = WalkerSpec("x", start=(1.5, -0.1), kind="adversarial", speed=0.6)
+    crowd = Crowd([spec], robot_radius=0.3, config=CrowdConfig(adversary_standoff=0.5))
+    walker, robot = _drive(crowd, 2.5, (-1.0, 0.0), (0.4, 0.0))
+    assert crowd.robot_gap(walker[-1], 0.3) < 0.2  # the robot pushed in; the person did not give way
+    assert np.ptp(walker[-50:], axis=0).max() < 1e-9  # it stood there while the robot closed in
+
+
 def test_an_adversary_stays_while_the_robot_retreats_and_leaves_once_it_stops_yielding():
     spec = WalkerSpec("x", start=(2.0, 0.0), kind="adversarial", speed=0.6, block_s=30.0, leave_when_unyielding_s=2.0,
                       waypoints=((2.0, 3.0),), route="once")  # fmt: skip
     crowd = Crowd([spec], robot_radius=0.3, config=CrowdConfig(adversary_standoff=0.5))
-    _drive(crowd, 4.0, (0.0, 0.0), (0.0, 0.0))  # it walks up and stops at its standoff (~2 s in)
+    _drive(crowd, 2.0, (0.0, 0.0), (0.0, 0.0))  # it walks up and stops at its standoff (~1.4 s in)
     assert crowd.robot_gap(crowd.positions()[0], 0.3) == pytest.approx(0.5, abs=0.06)
     # the robot backs away at 0.1 m/s for 10 s: the person follows the whole time
     walker, robot = _drive(crowd, 10.0, (0.0, 0.0), (-0.1, 0.0))
@@ -131,9 +145,9 @@ def test_an_adversary_facing_a_robot_that_never_stops_yielding_leaves_at_its_cap
                       waypoints=((-3.0, 3.0),), route="once")  # fmt: skip
     crowd = Crowd([spec], robot_radius=0.3, config=CrowdConfig(adversary_standoff=0.5))
     _drive(crowd, 2.0, (0.0, 0.0), (0.0, 0.0))
-    walker, robot = _drive(crowd, 5.0, (0.0, 0.0), (-0.15, 0.0))  # retreating: still there
+    walker, robot = _drive(crowd, 4.0, (0.0, 0.0), (-0.15, 0.0))  # retreating: still there (reached at 0.6 s)
     assert crowd.robot_gap(walker[-1], 0.3) == pytest.approx(0.5, abs=0.08)
-    walker, _ = _drive(crowd, 6.0, robot[-1], (-0.15, 0.0))  # still retreating, but the 6 s cap ran out
+    walker, _ = _drive(crowd, 7.0, robot[-1], (-0.15, 0.0))  # still retreating, but the 6 s cap ran out
     assert crowd.robot_gap(walker[-1], 0.3) > 1.0
 
 
