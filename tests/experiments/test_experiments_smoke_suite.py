@@ -42,9 +42,8 @@ def test_smoke_suite_runs_every_study_and_writes_its_outputs(tmp_path):
             assert r["trace_error"] is None, r["trace_error"]  # the recording was read
             assert r["solver_p50_ms"] is not None and r["min_human_distance_m"] is not None
             assert r["collisions"] == 0, f"{r['run_id']}: {r['collisions']} collisions"
-            if study == "C":  # measured, whichever way it went: the adversary's standoff (0.45 m) is outside the
-                # plan's CBF distance since the margin is the method's 0.1 m (not the monitor's 0.54), so whether
-                # the robot backs off at all is the scene's to force (its redesign is the studies' issue)
+            if study == "C":  # measured, whichever way it went: whether the robot backs off from one short run
+                # with the monitor on is not this test's to decide (the study's runs and report do)
                 assert isinstance(r["retreated"], bool) and isinstance(r["resumed"], bool), r
         pngs = list(folder.glob("*.png"))
         assert pngs and all(p.stat().st_size > 10_000 for p in pngs), study
