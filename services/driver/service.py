@@ -22,6 +22,7 @@ from services.runtime import Node, Topic, run_node, service_parser
 from services.runtime.cli import non_negative_float, positive_float
 from services.runtime.clock import NS_PER_S
 from services.runtime.pubsub import RateLimitedLog
+from services.runtime.ros2_link import add_transport_options, transport_of_args
 
 SERVICE = "driver"
 #: Exit codes besides 0: bad options or scene (2), backend cannot start here (3).
@@ -93,9 +94,13 @@ def make_backend(args: argparse.Namespace, model, q0: np.ndarray, node: Node):
         return connect_stretch(model, q0[:3])
     from services.driver.backends.ridgeback_ur10 import connect_ridgeback_ur10
 
+    try:
+        transport = transport_of_args(args)
+    except ValueError as exc:
+        raise StartError(str(exc)) from None
     return connect_ridgeback_ur10(model, q0[:3], node.session, ur_ip=args.ur_ip, cmd_vel_key=args.cmd_vel_key,
                                   odom_key=args.odom_key, odom_timeout_s=args.odom_timeout_s,
-                                  control_rate_hz=args.rate_hz)  # fmt: skip
+                                  control_rate_hz=args.rate_hz, transport=transport)  # fmt: skip
 
 
 class DriverService:
@@ -217,6 +222,9 @@ def drive(node: Node, args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:
         backend = make_backend(args, model, q0, node)
+    except StartError as exc:
+        node.log.error("%s", exc)
+        return EXIT_BAD_INPUT
     except BackendUnavailable as exc:
         node.log.error("backend %s cannot start: %s", args.backend, exc)
         return EXIT_BACKEND_UNAVAILABLE
@@ -274,10 +282,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_monitor_options(parser)
     hw = parser.add_argument_group("ridgeback_ur10 backend")
     hw.add_argument("--ur-ip", default="192.168.131.40", help="UR10 controller address (default 192.168.131.40)")
-    hw.add_argument("--cmd-vel-key", default="cmd_vel", help="Zenoh key of the base's /cmd_vel (default cmd_vel)")
-    hw.add_argument("--odom-key", default="odom", help="Zenoh key of the base's odometry (default odom)")
+    hw.add_argument("--cmd-vel-key", default="cmd_vel",
+                    help="the base's velocity topic: with the bridge its Zenoh key (default cmd_vel)")  # fmt: skip
+    hw.add_argument("--odom-key", default="odom",
+                    help="the base's odometry topic: with the bridge its Zenoh key (default odom)")  # fmt: skip
     hw.add_argument("--odom-timeout-s", type=positive_float, default=3.0,
                     help="wait this long for the first odometry at start, s (default 3)")  # fmt: skip
+    add_transport_options(hw)
     return parser
 
 

@@ -24,6 +24,10 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from services.mocap.frames import Selector, UpAxis, WorldTransform
+from services.runtime.ros2_link import TRANSPORTS, Ros2Transport
+from services.runtime.ros2_types import DEFAULT_DISTRO, DISTROS
+
+POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 
 Source = Literal["natnet", "vicon", "ros2"]
 Port = int
@@ -60,10 +64,31 @@ class ViconSettings(_Section):
 
 
 class Ros2Settings(_Section):
-    """A ``geometry_msgs/msg/PoseArray`` of people, bridged to Zenoh by zenoh-bridge-ros2dds."""
+    """A ``geometry_msgs/msg/PoseArray`` of people on Zenoh, from zenoh-bridge-ros2dds (``transport: bridge``,
+    the default) or from ROS 2 nodes on rmw_zenoh (``transport: rmw_zenoh``, with ``domain_id``, ``distro``
+    and optionally ``type_hash``); see :mod:`services.runtime.ros2_link`."""
 
-    topic: str = Field(default="people/poses", min_length=1, description="Zenoh key: the topic without its '/'")
+    topic: str = Field(default="people/poses", min_length=1,
+                       description="the topic, relative to namespace (bridge: the Zenoh key is the topic without '/')")
     frame_id: str | None = Field(default=None, description="reject arrays whose header.frame_id differs")
+    transport: Literal[TRANSPORTS] = "bridge"  # type: ignore[valid-type]
+    domain_id: int = Field(default=0, ge=0, le=232, description="rmw_zenoh: ROS_DOMAIN_ID")
+    namespace: str = Field(default="", description="namespace of a relative topic, e.g. /lab")
+    distro: Literal[tuple(DISTROS)] = Field(default=DEFAULT_DISTRO,  # type: ignore[valid-type]
+                                             description="rmw_zenoh: its type hashes")
+    type_hash: str | None = Field(default=None, description="rmw_zenoh: the PoseArray type hash, over the distro's")
+
+    @model_validator(mode="after")
+    def _valid_transport(self) -> Ros2Settings:
+        self.ros2_transport()
+        return self
+
+    def ros2_transport(self) -> Ros2Transport:
+        """The transport these settings describe (:class:`ValueError` if the namespace/topic/hash is invalid)."""
+        hashes = {POSE_ARRAY: self.type_hash} if self.type_hash else {}
+        transport = Ros2Transport(self.transport, self.domain_id, self.namespace, self.distro, hashes)
+        transport.topic(self.topic)
+        return transport
 
 
 class WorldSettings(_Section):

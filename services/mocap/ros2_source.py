@@ -1,33 +1,31 @@
-"""People as a ROS 2 ``geometry_msgs/msg/PoseArray``, bridged onto Zenoh by zenoh-bridge-ros2dds.
+"""People as a ROS 2 ``geometry_msgs/msg/PoseArray`` on Zenoh, from zenoh-bridge-ros2dds or rmw_zenoh.
 
-The bridge publishes a ROS 2 topic on the Zenoh key named like the topic without its leading ``/``
-(``/people/poses`` -> ``people/poses``, under the bridge's namespace if it has one), the payload
-being the message's CDR bytes. Each array is one frame; pose ``i`` is the body ``pose<i>`` (kind
-``pose``, so ``people.poses`` selects them). ROS frames are z-up, metres. An array whose
-``header.frame_id`` is not the configured ``ros2.frame_id`` (when set) is rejected, as is a payload
-that is not a PoseArray.
-
-CDR layout (little endian, after the 4-byte encapsulation header): ``std_msgs/Header`` (int32 sec,
-uint32 nanosec, string frame_id), uint32 pose count, then per pose 7 float64 (position x, y, z,
-orientation x, y, z, w), aligned to 8 bytes.
+``ros2.transport`` says how the ROS 2 side reaches Zenoh (:mod:`services.runtime.ros2_link`): the bridge
+publishes the topic on the Zenoh key named like it without its leading ``/`` (``/people/poses`` ->
+``people/poses``); rmw_zenoh on ``<domain_id>/people/poses/geometry_msgs::msg::dds_::PoseArray_/<type
+hash>`` with an attachment per sample (a sample without one is rejected, as rmw_zenoh drops it), and
+the source announces its subscription to the ROS 2 graph. The payload is the message's CDR bytes
+(decoded by rosbags). Each array is one frame; pose ``i`` is the body ``pose<i>`` (kind ``pose``, so
+``people.poses`` selects them). ROS frames are z-up, metres. An array whose ``header.frame_id`` is not
+the configured ``ros2.frame_id`` (when set) is rejected, as is a payload that is not a PoseArray.
 """
 
 from __future__ import annotations
 
 import logging
-import struct
 import threading
 from dataclasses import dataclass
 
 import zenoh
 
-from services.driver.backends.ros2_cdr import CdrError, _Reader
-from services.mocap.config import Ros2Settings
+from services.mocap.config import POSE_ARRAY, Ros2Settings
 from services.mocap.frames import Body, BodyFrame
-from services.mocap.sources import Sink
+from services.mocap.sources import Sink, SourceError
+from services.runtime.ros2_link import Ros2Link
+from services.runtime.ros2_types import CdrError, Ros2TypesUnavailable, deserialize, typestore
 
-#: Bytes of one geometry_msgs/Pose on the wire (7 doubles).
-POSE_BYTES = 56
+#: The source's node name in the ROS 2 graph (rmw_zenoh).
+ROS2_NODE = "sm2ith_mocap"
 
 log = logging.getLogger("sm2ith.mocap.ros2")
 
@@ -41,20 +39,13 @@ class PoseArray:
 
 def decode_pose_array(payload: bytes) -> PoseArray:
     """Decode a ``geometry_msgs/msg/PoseArray`` CDR payload; :class:`CdrError` if it is not one."""
-    r = _Reader(bytes(payload))
-    sec = struct.unpack("<i", struct.pack("<I", r.uint32()))[0]
-    nanosec = r.uint32()
-    frame_id = r.string()
-    count = r.uint32()
-    if count * POSE_BYTES > len(r.data) - r.pos:
-        raise CdrError(f"pose count {count} does not fit the {len(r.data) - r.pos} bytes left")
+    msg = deserialize(payload, POSE_ARRAY)
     poses = []
-    for _ in range(count):
-        x, y, z, qx, qy, qz, qw = r.doubles(7)
-        poses.append(((x, y, z), (qx, qy, qz, qw)))
-    if len(r.data) - r.pos > 3:  # CDR may pad the end to 4 bytes, nothing more
-        raise CdrError(f"{len(r.data) - r.pos} bytes after the last pose")
-    return PoseArray(sec * 1_000_000_000 + nanosec, frame_id, tuple(poses))
+    for pose in msg.poses:
+        p, q = pose.position, pose.orientation
+        poses.append(((float(p.x), float(p.y), float(p.z)), (float(q.x), float(q.y), float(q.z), float(q.w))))
+    stamp = msg.header.stamp
+    return PoseArray(stamp.sec * 1_000_000_000 + stamp.nanosec, msg.header.frame_id, tuple(poses))
 
 
 def body_frame(array: PoseArray) -> BodyFrame:
@@ -70,7 +61,12 @@ class Ros2Source:
 
     def describe(self) -> str:
         frame = f", frame_id {self.settings.frame_id!r}" if self.settings.frame_id else ""
-        return f"ROS 2 PoseArray on Zenoh key {self.settings.topic!r}{frame}"
+        transport = self.settings.ros2_transport()
+        try:
+            where = f"Zenoh key {transport.key(self.settings.topic, POSE_ARRAY)!r}"
+        except Ros2TypesUnavailable:  # run() says so
+            where = f"topic {transport.topic(self.settings.topic)!r}"
+        return f"ROS 2 PoseArray ({transport.kind}) on {where}{frame}"
 
     def on_payload(self, payload: bytes, key: str, sink: Sink) -> None:
         try:
@@ -85,15 +81,17 @@ class Ros2Source:
         sink.frame(body_frame(array))
 
     def run(self, stop: threading.Event, sink: Sink) -> None:
-        def on_sample(sample: zenoh.Sample) -> None:
-            self.on_payload(sample.payload.to_bytes(), str(sample.key_expr), sink)
-
-        subscriber = self.session.declare_subscriber(self.settings.topic, on_sample)
-        sink.status(f"listening on {self.settings.topic}")
         try:
+            typestore()  # now rather than in the first sample's callback
+        except Ros2TypesUnavailable as exc:
+            raise SourceError(f"the ros2 source: {exc}") from None
+
+        def on_payload(payload: bytes, key: str) -> None:
+            self.on_payload(payload, key, sink)
+
+        link = Ros2Link(self.session, self.settings.ros2_transport(), node=ROS2_NODE)
+        try:
+            sink.status(f"listening on {link.subscribe(self.settings.topic, POSE_ARRAY, on_payload, sink.reject)}")
             stop.wait()
         finally:
-            try:
-                subscriber.undeclare()
-            except Exception:  # the session may be closing
-                pass
+            link.close()

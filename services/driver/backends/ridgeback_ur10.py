@@ -4,8 +4,11 @@
   joint rates with the controller's RTDE watchdog armed and kicked with each command, ``speedStop`` to
   stop; state from ``rtde_receive.RTDEReceiveInterface(ip)`` ``getActualQ()`` / ``getActualQd()``.
 - Base: ``geometry_msgs/msg/Twist`` on ``cmd_vel`` in the **body** frame, odometry from
-  ``nav_msgs/msg/Odometry`` on ``odom``, both as CDR on the Zenoh keys zenoh-bridge-ros2dds gives
-  the ROS 2 topics (run the bridge on the Ridgeback, connected to the SM2ITH router). Our holonomic
+  ``nav_msgs/msg/Odometry`` on ``odom``, both as CDR on Zenoh (:mod:`services.runtime.ros2_link`): on the
+  keys zenoh-bridge-ros2dds gives the ROS 2 topics (``--ros2-transport bridge``, the default: run the
+  bridge on the Ridgeback, connected to the SM2ITH router), or as a ROS 2 node on rmw_zenoh
+  (``--ros2-transport rmw_zenoh``: the Ridgeback's ROS 2 on ``rmw_zenoh_cpp``, its router connected to
+  ours; keys with domain id, type name and hash, attachments, liveliness tokens). Our holonomic
   ``ν`` is world-frame ``(vx, vy, ω)``: the command is rotated by ``-yaw``, the odometry twist by
   ``+yaw``; the odometry pose is anchored at the start pose
   (:mod:`~services.driver.backends.odometry`).
@@ -43,8 +46,10 @@ import numpy as np
 
 from services.driver.backends.base import BackendUnavailable, require_width
 from services.driver.backends.odometry import OdometryAnchor, body_to_world, world_to_body
-from services.driver.backends.ros2_cdr import CdrError, Odometry, decode_odometry, encode_twist
+from services.driver.backends.ros2_cdr import ODOMETRY, TWIST, CdrError, Odometry, decode_odometry, encode_twist
 from services.driver.backends.ur_arm import RTDE_HINT, URArm, rtde_watchdog_hz
+from services.runtime.ros2_link import Ros2Link, Ros2Transport
+from services.runtime.ros2_types import Ros2TypesUnavailable, typestore
 
 log = logging.getLogger("sm2ith.driver.ridgeback")
 
@@ -54,26 +59,43 @@ BASE_TIMEOUT_NOTE = (
     "command_timeout (Clearpath default 1.0 s); set platform.extras.ros_parameters.platform_velocity_controller."
     "command_timeout: 0.3 in /etc/clearpath/robot.yaml on the robot to match the driver's watchdog"
 )
+#: The driver's node name in the ROS 2 graph (rmw_zenoh).
+ROS2_NODE = "sm2ith_driver"
 #: The driver's default tick rate, Hz (``--rate-hz``), which sizes the RTDE watchdog by default.
 DEFAULT_RATE_HZ = 100.0
 
 
 class ZenohRosBase:
-    """The Ridgeback base as two Zenoh keys of zenoh-bridge-ros2dds: ``cmd_vel`` out, ``odom`` in."""
+    """The Ridgeback base as two ROS 2 topics on Zenoh: ``cmd_vel`` out, ``odom`` in, through
+    zenoh-bridge-ros2dds or rmw_zenoh (``transport``, :mod:`services.runtime.ros2_link`)."""
 
-    def __init__(self, session, cmd_vel_key: str = "cmd_vel", odom_key: str = "odom") -> None:
-        self.cmd_vel_key, self.odom_key = cmd_vel_key, odom_key
+    def __init__(self, session, cmd_vel_key: str = "cmd_vel", odom_key: str = "odom",
+                 transport: Ros2Transport | None = None) -> None:  # fmt: skip
+        typestore()  # Ros2TypesUnavailable now rather than in the first callback
+        self.transport = transport or Ros2Transport()
+        self.odom_topic = odom_key
         self.bad_odometry = 0
+        self.rejected: list[str] = []  # the last reasons, for the connect error
         self._latest: Odometry | None = None
         self._have = threading.Event()
-        self._publisher = session.declare_publisher(cmd_vel_key)
-        self._subscriber = session.declare_subscriber(odom_key, self._on_odometry)
-
-    def _on_odometry(self, sample) -> None:
+        self.link = Ros2Link(session, self.transport, node=ROS2_NODE)
         try:
-            self._latest = decode_odometry(sample.payload.to_bytes())
-        except CdrError:
-            self.bad_odometry += 1
+            self._publisher = self.link.publisher(cmd_vel_key, TWIST)
+            self.odom_key = self.link.subscribe(odom_key, ODOMETRY, self._on_odometry, self._on_reject)
+        except Exception:
+            self.link.close()
+            raise
+        self.cmd_vel_key = self._publisher.key
+
+    def _on_reject(self, key: str, reason: str) -> None:
+        self.bad_odometry += 1
+        self.rejected = [*self.rejected[-2:], reason]
+
+    def _on_odometry(self, payload: bytes, key: str) -> None:
+        try:
+            self._latest = decode_odometry(payload)
+        except CdrError as exc:
+            self._on_reject(key, str(exc))
             return
         self._have.set()
 
@@ -89,11 +111,7 @@ class ZenohRosBase:
         self._publisher.put(payload)
 
     def close(self) -> None:
-        for entity in (self._subscriber, self._publisher):
-            try:
-                entity.undeclare()
-            except Exception:
-                pass
+        self.link.close()
 
 
 class RidgebackUR10Backend:
@@ -149,6 +167,22 @@ class RidgebackUR10Backend:
                 self.base.close()
 
 
+def no_odometry_message(base: ZenohRosBase, timeout_s: float) -> str:
+    """Why no odometry arrived, and what to check, per transport."""
+    text = f"no Ridgeback odometry on Zenoh key {base.odom_key!r} within {timeout_s:.1f} s ({base.bad_odometry} " \
+           "samples refused" + (f", last: {base.rejected[-1]}" if base.rejected else "") + "): "  # fmt: skip
+    if base.transport.kind == "bridge":
+        return text + ("run zenoh-bridge-ros2dds on the Ridgeback, connected to this router, and check the key "
+                       "names (--cmd-vel-key, --odom-key, --ros2-namespace)")  # fmt: skip
+    name = "%" + base.transport.topic(base.odom_topic).rsplit("/", 1)[-1] + "/"  # the topic's last chunk, mangled
+    odom = [k for k in base.link.publishers_seen() if name in k]
+    seen = "; odometry publishers announced on this domain: " + ", ".join(odom) if odom else \
+        f"; no odometry publisher is announced on ROS_DOMAIN_ID {base.transport.domain_id}"  # fmt: skip
+    return text + ("run the Ridgeback's ROS 2 with RMW_IMPLEMENTATION=rmw_zenoh_cpp connected to this router, "
+                   "and check --ros2-domain-id, --ros2-namespace, --odom-key and --ros2-distro / --ros2-type-hash "
+                   "(the key's last chunk)" + seen)  # fmt: skip
+
+
 def connect_ridgeback_ur10(
     robot,
     start_pose,
@@ -159,12 +193,15 @@ def connect_ridgeback_ur10(
     odom_key: str = "odom",
     odom_timeout_s: float = 3.0,
     control_rate_hz: float = DEFAULT_RATE_HZ,
+    transport: Ros2Transport | None = None,
     importer: Callable[[str], object] = importlib.import_module,
 ) -> RidgebackUR10Backend:
     """Connect the arm and the base; :class:`BackendUnavailable` says what is missing.
 
     ``control_rate_hz`` is the driver's tick rate: it sizes the arm's RTDE watchdog
-    (:func:`~services.driver.backends.ur_arm.rtde_watchdog_hz`).
+    (:func:`~services.driver.backends.ur_arm.rtde_watchdog_hz`). ``transport`` is how the base's ROS 2
+    reaches Zenoh (default: zenoh-bridge-ros2dds, the keys ``cmd_vel_key`` and ``odom_key``); with
+    rmw_zenoh those are topic names, relative to the transport's namespace.
     """
     try:
         rtde_control = importer("rtde_control")
@@ -172,14 +209,14 @@ def connect_ridgeback_ur10(
     except ImportError as exc:
         raise BackendUnavailable(f"the ridgeback_ur10 backend needs ur-rtde ({exc}): {RTDE_HINT}") from None
     watchdog_hz = rtde_watchdog_hz(control_rate_hz)
-    base = ZenohRosBase(session, cmd_vel_key, odom_key)
+    try:
+        base = ZenohRosBase(session, cmd_vel_key, odom_key, transport)
+    except Ros2TypesUnavailable as exc:
+        raise BackendUnavailable(f"the ridgeback_ur10 backend: {exc}") from None
     if not base.wait_for_odometry(odom_timeout_s):
+        message = no_odometry_message(base, odom_timeout_s)
         base.close()
-        raise BackendUnavailable(
-            f"no Ridgeback odometry on Zenoh key {odom_key!r} within {odom_timeout_s:.1f} s "
-            f"({base.bad_odometry} undecodable samples): run zenoh-bridge-ros2dds on the Ridgeback, "
-            "connected to this router, and check the key names (--cmd-vel-key, --odom-key)"
-        )
+        raise BackendUnavailable(message)
     rtde_c = rtde_r = None
     try:
         rtde_c = rtde_control.RTDEControlInterface(ur_ip)
