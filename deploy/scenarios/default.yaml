@@ -36,6 +36,7 @@ vars:
   RUN_DIR: runs/latest   # the session folder (set by `make run`)
   CLOCK: sim             # the services' clock: sim (the world's) | real (hardware, no world)
   DRIVER_BACKEND: sim    # the driver's plant: sim | stretch | ridgeback_ur10 (hardware: run without the world)
+  VIZ_WEB: "off"         # the viz's Rerun web viewer: off | on (ports 9090, gRPC 9876) | WEB:GRPC, e.g. 9090:9876
 env:
   SM2ITH_ROBOT_ID: ${ROBOT_ID}
   SM2ITH_CONNECT: tcp/127.0.0.1:${ROUTER_PORT}
@@ -60,7 +61,7 @@ services:
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: viz
     module: services.viz
-    args: [--save, "${RUN_DIR}/viz.rrd"]
+    args: [--save, "${RUN_DIR}/viz.rrd", --serve-web, "${VIZ_WEB}"]
     depends_on: [router]
     restart: {policy: on-failure, max_restarts: 3, backoff_s: 0.5}
   - name: driver

@@ -32,8 +32,9 @@ from services.runtime.cli import positive_float, positive_int, setup_logging
 from services.viz import __doc__ as VIZ_DOC
 from services.viz.logger import DEFAULT_QUEUE, VizLogger
 from services.viz.sinks import (
-    DEFAULT_ROTATE_MB, FileRotation, SinkOptions, close_recording, open_recording, unused_path,
+    DEFAULT_ROTATE_MB, DEFAULT_VIEWER_PORT, FileRotation, SinkOptions, close_recording, open_recording, unused_path,
 )
+from services.viz.web import DEFAULT_WEB_PORT, web_spec
 
 SERVICE = "viz"
 #: What the viz subscribes to (heartbeats of every service: ``status/*``).
@@ -47,15 +48,27 @@ def _add_sink_options(parser: argparse.ArgumentParser) -> None:
     sinks.add_argument("--connect-viewer", dest="connect_viewer", metavar="URL",
                        help="stream to a running viewer, e.g. rerun+http://workstation:9876/proxy "
                             "(--connect is the Zenoh endpoint)")  # fmt: skip
-    sinks.add_argument("--serve-web", action="store_true", help="host a web viewer (for a headless robot)")
-    sinks.add_argument("--web-port", type=positive_int, help="web viewer port (default 9090)")
-    sinks.add_argument("--grpc-port", type=positive_int, help="gRPC port of --spawn / --serve-web (default 9876)")
+    sinks.add_argument("--serve-web", nargs="?", const="on", default="off", type=web_spec, metavar="on|off|WEB[:GRPC]",
+                       help="host the Rerun web viewer: a gRPC server (default port 9876) that keeps the data and "
+                            "serves it to every browser, and the viewer's page (default port 9090); open the URL "
+                            "it logs, http://HOST:9090/?url=<the gRPC address, URL-encoded>. "
+                            "A value sets the ports in one word (for scenario files: --serve-web 9090:9876); "
+                            "off (the default) serves nothing")  # fmt: skip
+    sinks.add_argument("--web-port", type=positive_int, help=f"web viewer port (default {DEFAULT_WEB_PORT})")
+    sinks.add_argument("--grpc-port", type=positive_int,
+                       help=f"gRPC port of --spawn / --serve-web (default {DEFAULT_VIEWER_PORT})")
     sinks.add_argument("--save", metavar="FILE.rrd", help="write the recording to a file")
 
 
 def _sink_options(args: argparse.Namespace) -> SinkOptions:
-    return SinkOptions(spawn=args.spawn, connect=args.connect_viewer, serve_web=getattr(args, "serve_web", False),
-                       web_port=getattr(args, "web_port", None), grpc_port=args.grpc_port, save=args.save)  # fmt: skip
+    web = args.serve_web
+    for flag, given, in_spec in (("--web-port", args.web_port, web.web_port), ("--grpc-port", args.grpc_port,
+                                                                               web.grpc_port)):  # fmt: skip
+        if given is not None and in_spec is not None and given != in_spec:
+            raise ValueError(f"{flag} {given} contradicts --serve-web's port {in_spec}")
+    return SinkOptions(spawn=args.spawn, connect=args.connect_viewer, serve_web=web.enabled,
+                       web_port=args.web_port or web.web_port, grpc_port=args.grpc_port or web.grpc_port,
+                       save=args.save)  # fmt: skip
 
 
 def live_parser() -> argparse.ArgumentParser:
@@ -88,7 +101,8 @@ def serve(node: Node, args: argparse.Namespace) -> int:
         rotation = FileRotation(recording, options.save, args.rotate_mb, recording_name=name)
     elif options.save:
         node.log.info("the file %s is not cut into parts (--rotate-mb needs --save as the only sink)", options.save)
-    viz = VizLogger(recording, queue_size=args.queue, after_log=rotation.after_log if rotation else None)
+    viz = VizLogger(recording, queue_size=args.queue, after_log=rotation.after_log if rotation else None,
+                    wall_clock=node.config.clock == "real")  # the timeline's kind: the robot's clock, as the viz's
     viz.start()
     for model in DRAWN:
         node.subscribe(model, viz.submit)

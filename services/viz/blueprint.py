@@ -20,5 +20,7 @@ def default_blueprint() -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
+        rrb.BlueprintPanel(state="collapsed"),  # the view gets the width; a click opens them
+        rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed"),
     )

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import rerun as rr
 
-from schemas import Message
+from schemas import Message, ServiceHeartbeat
 from services.runtime.pubsub import RateLimitedLog
 from services.viz.scene import TIMELINE, SceneConverter, TimeMapper
 
@@ -32,11 +32,12 @@ class VizLogger:
     """``submit(msg)`` from any thread; ``log_message(msg)`` on the calling thread (offline use)."""
 
     def __init__(self, recording: rr.RecordingStream, converter: SceneConverter | None = None,
-                 queue_size: int = DEFAULT_QUEUE, after_log: Callable[[], None] | None = None) -> None:  # fmt: skip
+                 queue_size: int = DEFAULT_QUEUE, after_log: Callable[[], None] | None = None,
+                 wall_clock: bool | None = None) -> None:  # fmt: skip
         self.recording = recording
         self.after_log = after_log  # e.g. a file rotation's check, on the logging thread
         self.converter = converter or SceneConverter()
-        self.times = TimeMapper()
+        self.times = TimeMapper(wall_clock)  # None: the kind of the first stamp
         self.logged: Counter[str] = Counter()
         self.dropped = 0
         self.errors = 0
@@ -50,7 +51,13 @@ class VizLogger:
         """Convert and log one message at its stamp; the number of entities logged (errors: counted, 0)."""
         try:
             items = self.converter.convert(msg)
+            foreign = self.times.foreign
             self.recording.set_time(TIMELINE, **self.times.kwargs(msg.stamp_ns))
+            if self.times.foreign > foreign and not isinstance(msg, ServiceHeartbeat):  # the router's are expected
+                self._error_log.log(logging.WARNING, "clock",
+                                    f"a {type(msg).__name__} is stamped on another clock than the viz's timeline "
+                                    f"({'wall' if self.times.wall_clock else 'simulated'} time): drawn at the "
+                                    "latest time; run the viz on the robot's clock (--clock sim|real)")  # fmt: skip
             for item in items:
                 self.recording.log(item.path, item.archetype, static=item.static)
         except Exception as exc:  # a message the converter cannot draw must not stop the viz

@@ -17,6 +17,7 @@ task hierarchy) so that, e.g., a changed safety state becomes a log line. Entity
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -119,15 +120,27 @@ def yaw_quaternion(angle: float) -> rr.Quaternion:
 class TimeMapper:
     """Message stamps -> the ``stamp`` timeline: a duration for simulated time, a timestamp for wall time.
 
-    The kind is chosen from the first stamp seen and kept (a Rerun timeline has one type).
+    The kind is the viz's own clock when it is given (``wall_clock``), else that of the first stamp
+    seen; it is kept (a Rerun timeline has one type). A stamp of the other kind comes from a service on
+    another clock (in a simulation the router runs on real time, and its heartbeats would stretch the
+    timeline over 50 years, the view showing nothing): it is drawn at the latest stamp of the timeline's
+    kind (the start, or for wall time now, before there is one) and counted in ``foreign``.
     """
 
-    def __init__(self) -> None:
-        self.wall_clock: bool | None = None
+    def __init__(self, wall_clock: bool | None = None) -> None:
+        self.wall_clock = wall_clock
+        self.foreign = 0
+        self._latest_ns: int | None = None
 
     def kwargs(self, stamp_ns: int) -> dict[str, float]:
+        wall = stamp_ns >= WALL_CLOCK_MIN_NS
         if self.wall_clock is None:
-            self.wall_clock = stamp_ns >= WALL_CLOCK_MIN_NS
+            self.wall_clock = wall
+        if wall == self.wall_clock:
+            self._latest_ns = stamp_ns if self._latest_ns is None else max(self._latest_ns, stamp_ns)
+        else:
+            self.foreign += 1
+            stamp_ns = self._latest_ns if self._latest_ns is not None else (time.time_ns() if self.wall_clock else 0)
         return {"timestamp": stamp_ns * 1e-9} if self.wall_clock else {"duration": stamp_ns * 1e-9}
 
 

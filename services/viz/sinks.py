@@ -11,11 +11,12 @@ from pathlib import Path
 import rerun as rr
 
 from services.viz.blueprint import default_blueprint
+from services.viz.web import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, grpc_url, this_host, viewer_url
 
 log = logging.getLogger(__name__)
 
 APPLICATION_ID = "sm2ith"
-DEFAULT_VIEWER_PORT = 9876
+DEFAULT_VIEWER_PORT = DEFAULT_GRPC_PORT
 #: Size of a ``--save`` part before the next one starts (see :class:`FileRotation`), MB.
 DEFAULT_ROTATE_MB = 20.0
 
@@ -73,14 +74,14 @@ def open_recording(options: SinkOptions, recording_name: str | None = None) -> r
         sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
     if options.connect:
         sinks.append(rr.GrpcSink(options.connect))
-    server = None
-    if options.serve_web:
-        server = rr.GrpcServerSink(port=options.grpc_port or DEFAULT_VIEWER_PORT)
-        sinks.append(server)
+    if options.serve_web:  # binds every interface: a browser on the workstation reaches a headless robot
+        sinks.append(rr.GrpcServerSink(port=options.grpc_port or DEFAULT_VIEWER_PORT))
     recording.set_sinks(*sinks, default_blueprint=default_blueprint())
-    if server is not None:
-        rr.serve_web_viewer(web_port=options.web_port, open_browser=False, connect_to=server.uri)
-        log.info("web viewer serving %s (gRPC %s)", f"port {options.web_port or 9090}", server.uri)
+    if options.serve_web:
+        web, grpc = options.web_port or DEFAULT_WEB_PORT, options.grpc_port or DEFAULT_VIEWER_PORT
+        rr.serve_web_viewer(web_port=web, open_browser=False, connect_to=grpc_url("localhost", grpc))
+        log.info("Rerun web viewer on port %d, its data on gRPC port %d: open %s (or, on this machine, %s)",
+                 web, grpc, viewer_url(this_host(), web, grpc), viewer_url("localhost", web, grpc))  # fmt: skip
     if recording_name:
         recording.send_recording_name(recording_name)
     return recording

@@ -148,9 +148,22 @@ def test_obstacles_and_safety_changes():
 def test_time_mapper_keeps_the_kind_of_its_first_stamp():
     sim = TimeMapper()
     assert sim.kwargs(2_500_000_000) == {"duration": 2.5}
-    assert "duration" in sim.kwargs(1_700_000_000 * 10**9)
+    assert sim.kwargs(1_700_000_000 * 10**9) == {"duration": 2.5}
     wall = TimeMapper()
     assert wall.kwargs(1_700_000_000 * 10**9) == {"timestamp": pytest.approx(1.7e9)}
+
+
+def test_a_stamp_of_another_clock_is_drawn_at_the_latest_time_of_the_timeline():
+    wall_ns = 1_700_000_000 * 10**9
+    sim = TimeMapper(wall_clock=False)
+    assert sim.kwargs(wall_ns) == {"duration": 0.0}  # the router's heartbeat before any simulated stamp
+    assert sim.kwargs(2_000_000_000) == {"duration": 2.0}
+    assert sim.kwargs(wall_ns) == {"duration": 2.0} and sim.kwargs(1_000_000_000) == {"duration": 1.0}
+    assert sim.kwargs(wall_ns) == {"duration": 2.0} and sim.foreign == 3
+    wall = TimeMapper(wall_clock=True)  # a robot on real time: the kind does not hang on the first stamp
+    assert wall.kwargs(3_000_000_000)["timestamp"] > 1.7e9
+    assert wall.kwargs(wall_ns) == {"timestamp": pytest.approx(1.7e9)}
+    assert wall.kwargs(5) == {"timestamp": pytest.approx(1.7e9)} and wall.foreign == 2
 
 
 def test_every_message_of_a_session_converts():

@@ -43,7 +43,7 @@ def _logged(detail: str) -> int:
 def test_live_viz_writes_a_valid_rrd_with_plans_and_predictions(router_process, client_config, services, tmp_path):
     _, endpoint = router_process()
     rrd = tmp_path / "live.rrd"
-    proc = services("viz", "--connect", endpoint, "--save", str(rrd), "--heartbeat-s", "0.2")
+    proc = services("viz", "--connect", endpoint, "--save", str(rrd), "--heartbeat-s", "0.2", "--clock", "sim")
     steps = 12
     with Node(client_config("testpub", endpoint), handle_signals=False) as node:
         watch = HeartbeatWatch(node, "viz")
