@@ -66,7 +66,7 @@ services:
     init: true
     stop_grace_period: 5s
     profiles: [workstation]
-    command: [python, -m, services.viz, --save, '${RUN_DIR:-runs/latest}/viz.rrd']
+    command: [python, -m, services.viz, --save, '${RUN_DIR:-runs/latest}/viz.rrd', --serve-web, '${VIZ_WEB:-off}']
     environment: {SM2ITH_ZENOH_CONFIG: /app/deploy/zenoh/workstation.json5, SM2ITH_CONNECT: '${SM2ITH_ROBOT_ENDPOINT:-tcp/router:7447}',
       SM2ITH_ROBOT_ID: '${ROBOT_ID:-r1}', SM2ITH_CLOCK: '${CLOCK:-sim}'}
     volumes: ['./runs:/app/runs']
