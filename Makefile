@@ -57,3 +57,13 @@ test-images: setup
 	@command -v podman >/dev/null && command -v debootstrap >/dev/null \
 	  || (apt-get update -q && apt-get install -y -q --no-install-recommends $(IMAGE_TOOLS))
 	SM2ITH_TEST_IMAGES=1 $(PY) -m pytest -q -s tests/deploy $(ARGS)
+
+# The whole stack as two machines (as root): builds the image, runs docker-compose.yml's robot+sim and workstation
+# profiles as two podman-compose projects on two isolated networks joined only through the router, a mission to the
+# end, then a second one whose workstation link is cut and restored mid-mission (times printed; deploy/README.md).
+.PHONY: compose-test
+compose-test: setup
+	@command -v podman >/dev/null && command -v debootstrap >/dev/null \
+	  || (apt-get update -q && apt-get install -y -q --no-install-recommends $(IMAGE_TOOLS))
+	@$(PY) -c "import podman_compose" 2>/dev/null || $(PY) -m pip install -q podman-compose 2>&1 | grep -v "is ignored" || true
+	SM2ITH_TEST_COMPOSE=1 $(PY) -m pytest -q -s tests/deploy/test_compose_stack.py $(ARGS)

@@ -9,6 +9,8 @@
 #                             leave out the sim profile; --profile hardware adds motion capture (mocap).
 #   Secured (TLS, passwords, ACL): add -f deploy/compose/secure.yml (see deploy/SECURITY.md).
 # The router's port is published on 127.0.0.1 only unless ROUTER_PUBLISH names another host address.
+# ROUTER_HOST_PORT: the host port it is published on (default 7447); RUNS_HOST_DIR: the host folder of
+# runs/ (default ./runs), where recordings and summaries land.
 services:
 
   router:
@@ -22,7 +24,7 @@ services:
     profiles: [robot]
     command: [python, -m, services.router, --clock, real]
     environment: {SM2ITH_ZENOH_CONFIG: /app/deploy/zenoh/robot.json5, SM2ITH_ROBOT_ID: '${ROBOT_ID:-r1}', SM2ITH_CLOCK: '${CLOCK:-sim}'}
-    ports: ['${ROUTER_PUBLISH:-127.0.0.1}:7447:7447']
+    ports: ['${ROUTER_PUBLISH:-127.0.0.1}:${ROUTER_HOST_PORT:-7447}:7447']
     restart: on-failure:3
 
   evaluator:
@@ -39,7 +41,7 @@ services:
       'predictor=${PREDICTOR:-cvmm}', --label, 'seed=${SEED:-0}']
     environment: {SM2ITH_ZENOH_CONFIG: /app/deploy/zenoh/workstation.json5, SM2ITH_CONNECT: '${SM2ITH_ROBOT_ENDPOINT:-tcp/router:7447}',
       SM2ITH_ROBOT_ID: '${ROBOT_ID:-r1}', SM2ITH_CLOCK: '${CLOCK:-sim}'}
-    volumes: ['./runs:/app/runs']
+    volumes: ['${RUNS_HOST_DIR:-./runs}:/app/runs']
     restart: on-failure:3
 
   recorder:
@@ -54,7 +56,7 @@ services:
     command: [python, -m, services.recorder, --out, '${RUN_DIR:-runs/latest}/recording']
     environment: {SM2ITH_ZENOH_CONFIG: /app/deploy/zenoh/workstation.json5, SM2ITH_CONNECT: '${SM2ITH_ROBOT_ENDPOINT:-tcp/router:7447}',
       SM2ITH_ROBOT_ID: '${ROBOT_ID:-r1}', SM2ITH_CLOCK: '${CLOCK:-sim}'}
-    volumes: ['./runs:/app/runs']
+    volumes: ['${RUNS_HOST_DIR:-./runs}:/app/runs']
     restart: on-failure:3
 
   viz:
@@ -69,7 +71,7 @@ services:
     command: [python, -m, services.viz, --save, '${RUN_DIR:-runs/latest}/viz.rrd', --serve-web, '${VIZ_WEB:-off}']
     environment: {SM2ITH_ZENOH_CONFIG: /app/deploy/zenoh/workstation.json5, SM2ITH_CONNECT: '${SM2ITH_ROBOT_ENDPOINT:-tcp/router:7447}',
       SM2ITH_ROBOT_ID: '${ROBOT_ID:-r1}', SM2ITH_CLOCK: '${CLOCK:-sim}'}
-    volumes: ['./runs:/app/runs']
+    volumes: ['${RUNS_HOST_DIR:-./runs}:/app/runs']
     restart: on-failure:3
 
   driver:

@@ -48,6 +48,8 @@ BASE_USAGE = """\
 #                             leave out the sim profile; --profile hardware adds motion capture (mocap).
 #   Secured (TLS, passwords, ACL): add -f deploy/compose/secure.yml (see deploy/SECURITY.md).
 # The router's port is published on 127.0.0.1 only unless ROUTER_PUBLISH names another host address.
+# ROUTER_HOST_PORT: the host port it is published on (default 7447); RUNS_HOST_DIR: the host folder of
+# runs/ (default ./runs), where recordings and summaries land.
 """
 SECURE_USAGE = """\
 # The secured variant: every service with its own TLS certificate, password and ACL identity.

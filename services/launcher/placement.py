@@ -17,11 +17,13 @@ WIRING_ENV = frozenset({"SM2ITH_CONNECT", "SM2ITH_LISTEN", "SM2ITH_ZENOH_CONFIG"
 ZENOH_DIR = "/app/deploy/zenoh"
 CERTS_DIR = "/app/deploy/certs/generated"
 ROUTER_PORT = 7447
-#: The router's port is published on this host address only (127.0.0.1 unless ROUTER_PUBLISH says otherwise).
-ROUTER_PUBLISH = f"${{ROUTER_PUBLISH:-127.0.0.1}}:{ROUTER_PORT}:{ROUTER_PORT}"
+#: The router's port is published on this host address only (127.0.0.1 unless ROUTER_PUBLISH says otherwise),
+#: on the same port number unless ROUTER_HOST_PORT names another (two stacks on one host).
+ROUTER_PUBLISH = f"${{ROUTER_PUBLISH:-127.0.0.1}}:${{ROUTER_HOST_PORT:-{ROUTER_PORT}}}:{ROUTER_PORT}"
 ROBOT_CONNECT = f"router:{ROUTER_PORT}"
 WORKSTATION_CONNECT = "${SM2ITH_ROBOT_ENDPOINT:-%s/router:7447}"  # % the protocol: tcp or tls
-RUNS_VOLUME = "./runs:/app/runs"
+#: Where the runs (summaries, recordings) land on the host: ./runs unless RUNS_HOST_DIR names another folder.
+RUNS_VOLUME = "${RUNS_HOST_DIR:-./runs}:/app/runs"
 
 
 @dataclass(frozen=True)

@@ -103,8 +103,9 @@ class Podman:
             raise RuntimeError(f"podman build failed ({result.returncode}):\n{(result.stdout + result.stderr)[-5000:]}")
         return time.monotonic() - start
 
-    def network(self, name: str) -> str:
-        self("network", "create", name)
+    def network(self, name: str, isolate: bool = False) -> str:
+        """``podman network create`` (``isolate``: no route to any other network)."""
+        self("network", "create", *(("--opt", "isolate=true") if isolate else ()), name)
         self.networks.append(name)
         return name
 
