@@ -135,3 +135,13 @@ class Podman:
             self("rm", "-f", "-t", "2", cid, check=False)
         for network in self.networks:
             self("network", "rm", "-f", network, check=False)
+
+
+def build_image(podman: Podman, tag: str, label: str) -> str:
+    """``tag`` built from deploy/Dockerfile on ``SM2ITH_BASE_IMAGE`` or the Debian base (made if missing); the times
+    printed under ``label``."""
+    base = os.environ.get("SM2ITH_BASE_IMAGE") or DEBIAN_BASE
+    base_s = None if base != DEBIAN_BASE else podman.ensure_debian_base()
+    build_s = podman.build(tag, base)
+    print(f"\n[{label}] base image: {'existed' if base_s is None else f'{base_s:.0f} s'}; build: {build_s:.0f} s")
+    return tag

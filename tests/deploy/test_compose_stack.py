@@ -35,7 +35,7 @@ from services.controller.planner import DEFAULT_TRACKS_MAX_AGE_S
 from services.launcher.compose import Generator
 from services.recorder.reading import read_messages, topic_counts
 from tests.deploy.compose_kit import Link, Project, robot_override, workstation_override
-from tests.deploy.podman_kit import DEBIAN_BASE, TOOLS, Podman
+from tests.deploy.podman_kit import TOOLS, Podman, build_image
 from tests.deploy.stack_probe import Seen, StackProbe, is_hold, is_stopped, sim_s
 from tests.testkit import free_port, wait_for
 
@@ -82,11 +82,7 @@ def _has_podman_compose() -> bool:
 
 @pytest.fixture(scope="module")
 def image(podman: Podman) -> str:
-    base = os.environ.get("SM2ITH_BASE_IMAGE") or DEBIAN_BASE
-    base_s = None if base != DEBIAN_BASE else podman.ensure_debian_base()
-    build_s = podman.build(TAG, base)
-    print(f"\n[compose-test] base image: {'existed' if base_s is None else f'{base_s:.0f} s'}; build: {build_s:.0f} s")
-    return TAG
+    return build_image(podman, TAG, "compose-test")
 
 
 @dataclass

@@ -11,14 +11,13 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
 from schemas import RobotState
 from services.launcher.compose import Generator
 from services.runtime import Node, load_config
-from tests.deploy.podman_kit import DEBIAN_BASE, TOOLS, Podman, compose_value
+from tests.deploy.podman_kit import TOOLS, Podman, build_image, compose_value
 from tests.testkit import Inbox, free_port, wait_for
 
 TAG = "localhost/sm2ith:test-images"
@@ -44,11 +43,7 @@ def podman(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Podman]:
 
 @pytest.fixture(scope="module")
 def image(podman: Podman) -> str:
-    base = os.environ.get("SM2ITH_BASE_IMAGE") or DEBIAN_BASE
-    base_s = None if base != DEBIAN_BASE else podman.ensure_debian_base()
-    build_s = podman.build(TAG, base)
-    print(f"\n[test-images] base image: {'existed' if base_s is None else f'{base_s:.0f} s'}; build: {build_s:.0f} s")
-    return TAG
+    return build_image(podman, TAG, "test-images")
 
 
 #: Compose variables of the run: no world here, so the driver keeps real time (as on hardware).
