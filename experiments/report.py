@@ -209,8 +209,9 @@ def median_table(study: str, records: list[dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
-#: Study A's high-priority metric per task (lower is better): the banner's EE error, the cup's navigation time.
-A_PRIORITY_METRIC = {"banner": "mean_ee_error_m", "cup": "goal_arrival_s"}
+#: Study A's high-priority metric per task (lower is better): the banner's EE error, the cup's base path deviation
+#: (its navigation time follows the time-indexed reference: 29.1 s for every method and ratio in the 2026-12-20 runs).
+A_PRIORITY_METRIC = {"banner": "mean_ee_error_m", "cup": "path_deviation_m"}
 
 
 def weight_ratio_table(records: list[dict[str, Any]]) -> list[str]:
@@ -232,7 +233,9 @@ def weight_ratio_table(records: list[dict[str, Any]]) -> list[str]:
                                 and r.get("weight_ratio") not in (None, "") and float(r["weight_ratio"]) == w], metric)
                     for w in ratios}  # fmt: skip
         tried = {w: m for w, m in by_ratio.items() if not math.isnan(m)}
-        best = f"{min(tried, key=tried.get):g}:1" if len(tried) > 1 else "n/a (one ratio run)"
+        lowest = min(tried.values(), default=math.nan)
+        winners = [w for w, m in tried.items() if m <= lowest * (1 + 1e-6) + 1e-12]
+        best = ("n/a (one ratio run)" if len(tried) < 2 else "tie" if len(winners) > 1 else f"{winners[0]:g}:1")
         cells = [str(task), str(n), monitor, metric, _fmt(_median(select(group, method="sm2ith"), metric))]
         lines.append("| " + " | ".join(cells + [_fmt(by_ratio[w]) for w in ratios] + [best]) + " |")
     return lines + [""]
