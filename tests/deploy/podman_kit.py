@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+
+import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 CONTAINERS_CONF = """\
@@ -145,3 +148,13 @@ def build_image(podman: Podman, tag: str, label: str) -> str:
     build_s = podman.build(tag, base)
     print(f"\n[{label}] base image: {'existed' if base_s is None else f'{base_s:.0f} s'}; build: {build_s:.0f} s")
     return tag
+
+
+def podman_or_fail(folder: Path, what: str, target: str, missing_extra: Sequence[str] = ()) -> Podman:
+    """A :class:`Podman` working in ``folder``; fails ``what`` (naming ``make target``, which installs them) when not
+    root or a tool of :data:`TOOLS` (or one of ``missing_extra``, found missing by the caller) is missing."""
+    missing = [tool for tool in TOOLS if shutil.which(tool) is None] + list(missing_extra)
+    if missing or os.geteuid() != 0:
+        tools = ", ".join((*TOOLS, *missing_extra))
+        pytest.fail(f"{what} needs root and {tools} (missing: {missing or 'root'}); `make {target}` installs them")
+    return Podman(folder)

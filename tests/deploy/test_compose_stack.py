@@ -19,7 +19,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import shutil
 import socket
 import time
 from collections.abc import Iterator
@@ -35,7 +34,7 @@ from services.controller.planner import DEFAULT_TRACKS_MAX_AGE_S
 from services.launcher.compose import Generator
 from services.recorder.reading import read_messages, topic_counts
 from tests.deploy.compose_kit import Link, Project, robot_override, workstation_override
-from tests.deploy.podman_kit import TOOLS, Podman, build_image
+from tests.deploy.podman_kit import Podman, build_image, podman_or_fail
 from tests.deploy.stack_probe import Seen, StackProbe, is_hold, is_stopped, sim_s
 from tests.testkit import free_port, wait_for
 
@@ -66,12 +65,8 @@ pytestmark = [
 
 @pytest.fixture(scope="module")
 def podman(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Podman]:
-    tools = (*TOOLS, "podman-compose")
-    missing = [t for t in TOOLS if shutil.which(t) is None] + ([] if _has_podman_compose() else ["podman-compose"])
-    if missing or os.geteuid() != 0:
-        pytest.fail(f"the compose test needs root and {', '.join(tools)} (missing: {missing or 'root'}); "
-                    "`make compose-test` installs them")  # fmt: skip
-    kit = Podman(tmp_path_factory.mktemp("compose"))
+    kit = podman_or_fail(tmp_path_factory.mktemp("compose"), "the compose test", "compose-test",
+                         [] if _has_podman_compose() else ["podman-compose"])
     yield kit
     kit.cleanup()
 

@@ -9,7 +9,6 @@ and debootstrap, which the target installs from Debian if missing).
 from __future__ import annotations
 
 import os
-import shutil
 from collections.abc import Iterator
 
 import pytest
@@ -17,7 +16,7 @@ import pytest
 from schemas import RobotState
 from services.launcher.compose import Generator
 from services.runtime import Node, load_config
-from tests.deploy.podman_kit import TOOLS, Podman, build_image, compose_value
+from tests.deploy.podman_kit import Podman, build_image, compose_value, podman_or_fail
 from tests.testkit import Inbox, free_port, wait_for
 
 TAG = "localhost/sm2ith:test-images"
@@ -32,11 +31,7 @@ pytestmark = [
 
 @pytest.fixture(scope="module")
 def podman(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Podman]:
-    missing = [tool for tool in TOOLS if shutil.which(tool) is None]
-    if missing or os.geteuid() != 0:
-        pytest.fail(f"the image tests need root and {', '.join(TOOLS)} (missing: {missing or 'root'}); "
-                    "`make test-images` installs them from Debian")  # fmt: skip
-    kit = Podman(tmp_path_factory.mktemp("podman"))
+    kit = podman_or_fail(tmp_path_factory.mktemp("podman"), "the image tests", "test-images")
     yield kit
     kit.cleanup()
 
