@@ -149,7 +149,7 @@ def overrides_for(spec: RunSpec, scene: str, folder: Path, port: int,
               "SEED": str(spec.seed), "MAX_HUMANS": str(spec.max_humans), "BACKEND": backend,
               "MONITOR": spec.monitor}  # fmt: skip
     if spec.weight_ratio is not None:
-        values["WEIGHTS"] = f"{spec.weight_ratio:g},1"
+        values["WEIGHTS"] = f"1,{1 / spec.weight_ratio:g}"  # the top task weighs 1, as in SM²ITH
     return values
 
 

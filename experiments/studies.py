@@ -58,7 +58,7 @@ class RunSpec:
     scene_data: dict[str, Any] | None = field(default=None, compare=False, hash=False)
     variant: str = ""  # "short" etc.: a tag in the run id and the metrics
     monitor: str = "on"  # the driver's separation monitor: on (as deployed) | off (the paper's setting)
-    weight_ratio: float | None = None  # weighted: top level weight : 1 (None: the controller's default)
+    weight_ratio: float | None = None  # weighted: the weights 1 : 1/ratio (None: the controller's default)
 
     def __post_init__(self) -> None:
         if self.monitor not in MONITOR_SETTINGS:
@@ -90,7 +90,7 @@ class RunSpec:
 
 #: The driver's separation monitor as a study factor.
 MONITOR_SETTINGS = ("on", "off")
-#: The weighted method's default ratio (the controller's ``weighted_weights`` 10, 1).
+#: The weighted method's default ratio (the controller's ``weighted_weights`` 1, 0.1).
 DEFAULT_WEIGHT_RATIO = 10.0
 #: Study A's weighted-sum ratios: the default and two more, an order of magnitude apart around it.
 A_WEIGHT_RATIOS = (3.0, 10.0, 100.0)

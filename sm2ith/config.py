@@ -158,8 +158,12 @@ class ControllerConfig:
     """Per-axis, per-stage relaxation of the lexicographic constraint (2c), m, for tasks that give none (the wire's
     tasks always give one: ``schemas.tasks.DEFAULT_TOLERANCE``). 0: the hard constraint |e| <= |e*| of HTMPC's SQP
     version, held to the solver's feasibility tolerance."""
-    weighted_weights: tuple[float, ...] = (10.0, 1.0)
-    """Level weights of the `weighted` method (highest priority first; the last one repeats)."""
+    weighted_weights: tuple[float, ...] = (1.0, 0.1)
+    """Level weights of the `weighted` method (highest priority first; the last one repeats). The top one is 1, as
+    every level of the lexicographic methods is, so that the top task is traded against the same effort
+    regularization ``J_eff`` in both; only the lower tasks' treatment differs. Scaling the top weight up instead
+    tightens the top task against ``J_eff`` alone: at (100, 1) the cup's base path deviation fell to a fifth of
+    the lexicographic one's, with no conflict involved (docs/results/studies-2026-12-20/A)."""
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     effort: EffortConfig = field(default_factory=EffortConfig)
     backend: str = "ipopt"

@@ -28,7 +28,8 @@ vars:
   MAX_HUMANS: "2"        # people the controller plans with (nearest first)
   HUMAN_MARGIN: "0.1"    # m the plan's DT-CBF keeps beyond a person's cylinder: the tracker's 99 % position bound
                          # (the controller's default); the driver's separation monitor keeps its own distances
-  WEIGHTS: "10,1"        # the weighted method's level weights, highest priority first (the paper's W_ee, W_base)
+  WEIGHTS: "1,0.1"       # the weighted method's level weights, highest priority first (the paper's W_ee, W_base;
+                         # the top one 1, as each lexicographic level's, against the same effort cost)
   MONITOR: "on"          # the driver's ISO/TS 15066 separation monitor (off: the paper's setting, no such layer)
   CV_GUARD: "0"          # the constant-velocity guard's stages (not in the paper; 0: off, auto: stopping time + 1)
   GRACE_S: "30"          # lockstep: wall seconds the world waits for an answer before advancing degraded

@@ -254,7 +254,7 @@ def level_weights(text: str) -> tuple[float, ...]:
     try:
         weights = tuple(float(v) for v in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers, e.g. 10,1") from None
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers, e.g. 1,0.1") from None
     if not weights or not all(np.isfinite(w) and w > 0 for w in weights):
         raise argparse.ArgumentTypeError(f"{text!r}: every weight must be a positive number")
     return weights

@@ -37,10 +37,21 @@ class RobotWatch:
         self.node = node
         self._cond = threading.Condition()
         self._state: RobotState | None = None
+        self._arriving = 0  # states being checked (the first one loads its robot's model: slow)
         self._readers: dict[str, RobotBaseReader] = {}
         self._reject_log = RateLimitedLog(node.log, node.config.reject_log_s)
 
     def on_state(self, state: RobotState, key: str) -> None:
+        with self._cond:
+            self._arriving += 1
+        try:
+            self._accept(state, key)
+        finally:
+            with self._cond:
+                self._arriving -= 1
+                self._cond.notify_all()
+
+    def _accept(self, state: RobotState, key: str) -> None:
         try:
             reader = self._reader(state.robot_name)
             reader.check(state)
@@ -51,7 +62,11 @@ class RobotWatch:
         with self._cond:
             if self._state is None or state.stamp_ns >= self._state.stamp_ns:
                 self._state = state
-            self._cond.notify_all()
+
+    def _is_new(self, stamp_ns: int) -> bool:
+        if self._state is not None:
+            return self._state.stamp_ns >= stamp_ns
+        return not self._arriving  # the first state was rejected: nothing to wait for
 
     def _reader(self, name: str) -> RobotBaseReader:
         if name not in self._readers:
@@ -60,12 +75,15 @@ class RobotWatch:
 
     def disc_at(self, stamp_ns: int, wait_s: float, stop: threading.Event) -> RobotDisc | None:
         """The base disc at ``stamp_ns``: waits up to ``wait_s`` for a state stamped >= it, then
-        extrapolates the newest state; None if no state has ever arrived."""
+        extrapolates the newest state. None if no state has arrived and none is being checked, or if the
+        first one is still being checked after ``wait_s``."""
         with self._cond:
-            if self._state is None:
+            if self._state is None and not self._arriving:
                 return None
-            self._cond.wait_for(lambda: self._state.stamp_ns >= stamp_ns or stop.is_set(), timeout=wait_s)
+            self._cond.wait_for(lambda: self._is_new(stamp_ns) or stop.is_set(), timeout=wait_s)
             state = self._state
+        if state is None:
+            return None
         motion = self._reader(state.robot_name).motion(state)
         return RobotDisc(tuple(motion.position_at(stamp_ns)), tuple(motion.velocity), motion.radius)
 

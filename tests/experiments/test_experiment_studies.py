@@ -11,6 +11,7 @@ from experiments.cli import main
 from experiments.runner import overrides_for, prepare
 from experiments.scenes import centre_standoff, random_crossers
 from experiments.studies import STUDIES, plan_runs
+from services.controller.service import level_weights
 from services.driver.scene import robot_section
 from services.scene import load_scene, scene_section
 from services.sequencer.mission import mission_from_section
@@ -61,7 +62,11 @@ def test_every_generated_scene_is_valid_and_has_its_people(preset, tmp_path):
         values = overrides_for(spec, scene, tmp_path, 7447)
         assert values["METHOD"] == spec.method and values["MAX_HUMANS"] == str(spec.max_humans)
         assert values["MONITOR"] == spec.monitor
-        assert values.get("WEIGHTS") == (None if spec.weight_ratio is None else f"{spec.weight_ratio:g},1")
+        if spec.weight_ratio is None:
+            assert "WEIGHTS" not in values
+        else:  # the top task weighs 1, as each lexicographic level does; the next one 1/ratio
+            top, lower = level_weights(values["WEIGHTS"])
+            assert top == 1.0 and top / lower == pytest.approx(spec.weight_ratio, rel=1e-5)
 
 
 def test_random_crossers_cross_the_robots_path_and_are_seeded():

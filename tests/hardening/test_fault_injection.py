@@ -50,8 +50,9 @@ NS = 1e9
 FREEZE_S = 1.0
 #: Commands are counted over at least this long from the start of a fault (wall s).
 WINDOW_S = 1.0
-#: Wall seconds a faulted service gets to be back and the commands to flow again.
-RECOVERY_S = 40.0
+#: Wall seconds a faulted service gets to be back and the commands to flow again: a bound for a hung recovery,
+#: not a speed check (the times are printed). CI, sharing 2 cores, saw the controller back in 37.6 s.
+RECOVERY_S = 120.0
 WATCHDOG_S, STOP_WITHIN_S = 0.3, 0.5
 #: Faults that cut the robot off its commands: the controller's (the driver's watchdog must stop the robot
 #: within 0.5 s of the last command), the router's (everything is cut, the sim driver's clock too).
@@ -169,7 +170,9 @@ class FaultRun:
                 assert not stack.is_running(name) and stack.restarts(name) == restarts, f"{name} was restarted"
                 stack.start(name)
             else:
-                assert stack.wait_restarted(name, restarts + 1, 15), f"the restart policy did not bring {name} back"
+                assert stack.wait_restarted(name, restarts + 1, RECOVERY_S), (
+                    f"the restart policy did not bring {name} back within {RECOVERY_S} s\n{stack.summary()}\n"
+                    + dump_logs(stack, tail=25))
         elif kind == "stop":
             stack.kill(name, signal.SIGSTOP)
             fault.cut = time.monotonic()

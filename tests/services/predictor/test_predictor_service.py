@@ -142,7 +142,9 @@ def test_orca_predictions_avoid_the_robot_from_its_state(stack):
     state_pub = node.publisher(RobotState)
     beats = []
     node.subscribe(ServiceHeartbeat, beats.append, "predictor")
-    start("--model", "orca", "--horizon", "20", "--heartbeat-s", "0.1")
+    # counted received before its callback checks it; the first check loads the model (seconds under load):
+    # the predictor waits for a state that is being checked, here for as long as that takes
+    start("--model", "orca", "--horizon", "20", "--heartbeat-s", "0.1", "--robot-wait-s", "60")
     stamp = 2_000_000_000
     state = RobotState(stamp_ns=stamp, robot_name="stretch3", q=q, nu=[0.0] * model.nv, joint_names=model.joint_names,
                        ee_position=[2.0, 0.0, 0.8], base_pose=q[:3], mode="running")  # fmt: skip
