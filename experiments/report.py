@@ -212,33 +212,43 @@ def median_table(study: str, records: list[dict[str, Any]]) -> list[str]:
 #: Study A's high-priority metric per task (lower is better): the banner's EE error, the cup's base path deviation
 #: (its navigation time follows the time-indexed reference: 29.1 s for every method and ratio in the 2026-12-20 runs).
 A_PRIORITY_METRIC = {"banner": "mean_ee_error_m", "cup": "path_deviation_m"}
+#: ... and the other task's, which a weighted sum trades for it.
+A_SECOND_METRIC = {"banner": "path_deviation_m", "cup": "mean_ee_error_m"}
+WEIGHTS_NOTE = ("The weighted sum at ratio r minimizes J_top + J_second / r + J_eff: its top task weighs 1, as each "
+                "of SM²ITH's levels does (the paper: each STMPC \"optimizes a single task cost, regularized by an effort "
+                "cost\"), so both trade the top task against the same effort regularization. Per scene, the top task's "
+                "median first, then the second task's; the best ratio is the one with the lowest top-task median.")
 
 
 def weight_ratio_table(records: list[dict[str, Any]]) -> list[str]:
-    """Study A, per scene and monitor setting: the high-priority task's median for SM²ITH and each weight
-    ratio of the weighted sum, and which ratio did best (the paper: "the optimal weights are not consistent
-    across scenarios")."""
+    """Study A, per scene and monitor setting: both tasks' medians for SM²ITH and each weight ratio of the
+    weighted sum, and which ratio did best on the top task (the paper: "the optimal weights are not
+    consistent across scenarios")."""
     ratios = sorted({float(r["weight_ratio"]) for r in records if r.get("method") == "weighted"
                      and r.get("weight_ratio") not in (None, "")})  # fmt: skip
     if not ratios:
         return ["No weighted runs.", ""]
     head = ["task", "humans", "monitor", "metric", "SM²ITH"] + [f"weighted {w:g}:1" for w in ratios] + ["best ratio"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [WEIGHTS_NOTE, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for (task, n, monitor), group in groups_of([{**r, "monitor": monitor_of(r)} for r in records],
                                                ("task", "n_h", "monitor")):
-        metric = A_PRIORITY_METRIC.get(task)
-        if metric is None:
+        if task not in A_PRIORITY_METRIC:
             continue
-        by_ratio = {w: _median([r for r in group if r.get("method") == "weighted"
-                                and r.get("weight_ratio") not in (None, "") and float(r["weight_ratio"]) == w], metric)
-                    for w in ratios}  # fmt: skip
-        tried = {w: m for w, m in by_ratio.items() if not math.isnan(m)}
-        lowest = min(tried.values(), default=math.nan)
-        winners = [w for w, m in tried.items() if m <= lowest * (1 + 1e-6) + 1e-12]
-        best = ("n/a (one ratio run)" if len(tried) < 2 else "tie" if len(winners) > 1 else f"{winners[0]:g}:1")
-        cells = [str(task), str(n), monitor, metric, _fmt(_median(select(group, method="sm2ith"), metric))]
-        lines.append("| " + " | ".join(cells + [_fmt(by_ratio[w]) for w in ratios] + [best]) + " |")
+        for metric in (A_PRIORITY_METRIC[task], A_SECOND_METRIC[task]):
+            by_ratio = {w: _median([r for r in group if r.get("method") == "weighted" and r.get("weight_ratio")
+                                    not in (None, "") and float(r["weight_ratio"]) == w], metric)
+                        for w in ratios}  # fmt: skip
+            best = _best_ratio(by_ratio) if metric == A_PRIORITY_METRIC[task] else "(second task)"
+            cells = [str(task), str(n), monitor, metric, _fmt(_median(select(group, method="sm2ith"), metric))]
+            lines.append("| " + " | ".join(cells + [_fmt(by_ratio[w]) for w in ratios] + [best]) + " |")
     return lines + [""]
+
+
+def _best_ratio(by_ratio: dict[float, float]) -> str:
+    tried = {w: m for w, m in by_ratio.items() if not math.isnan(m)}
+    lowest = min(tried.values(), default=math.nan)
+    winners = [w for w, m in tried.items() if m <= lowest * (1 + 1e-6) + 1e-12]
+    return "n/a (one ratio run)" if len(tried) < 2 else "tie" if len(winners) > 1 else f"{winners[0]:g}:1"
 
 
 #: Two paired runs are the same run within these (navigation time, s; minimum clearance, m).

@@ -115,6 +115,12 @@ def test_claims_json_has_every_claim_per_monitor_setting_with_its_numbers(tmp_pa
     report = (tmp_path / "A" / "report.md").read_text()
     assert "monitor off (the paper's setting)" in report and "## The weighted sum's weight ratio" in report
     assert "| weighted 3:1 | weighted 10:1 | weighted 100:1 | best ratio |" in report
+    table = report.split("## The weighted sum's weight ratio")[1].split("##")[0]
+    for task, top, second in (("banner", "mean_ee_error_m", "path_deviation_m"),
+                              ("cup", "path_deviation_m", "mean_ee_error_m")):  # both tasks: the trade-off shows
+        rows = [line for line in table.splitlines() if line.startswith(f"| {task} | 3 | off |")]
+        assert [row.split(" | ")[3] for row in rows] == [top, second], rows
+        assert rows[1].endswith("| (second task) |") and not rows[0].endswith("| (second task) |")
 
 
 def test_report_lists_failed_runs_and_collisions(tmp_path):
