@@ -129,7 +129,7 @@ services:
     profiles: [robot]
     command: [python, -m, services.controller, --scene, '${SCENE:-fig6_ridgeback_2h}', --method, '${METHOD:-sm2ith}', --backend,
       '${BACKEND:-sqp}', '--${MODE:-lockstep}', --N, '${N:-10}', --max-humans, '${MAX_HUMANS:-2}', --human-margin, '${HUMAN_MARGIN:-0.1}',
-      --cv-guard, '${CV_GUARD:-0}', --weights, '${WEIGHTS:-10,1}', --wait-for, 'tracker,predictor,sequencer']
+      --cv-guard, '${CV_GUARD:-0}', --weights, '${WEIGHTS:-1,0.1}', --wait-for, 'tracker,predictor,sequencer']
     environment: {SM2ITH_ZENOH_CONFIG: /app/deploy/zenoh/local.json5, SM2ITH_CONNECT: 'tcp/router:7447', SM2ITH_ROBOT_ID: '${ROBOT_ID:-r1}',
       SM2ITH_CLOCK: '${CLOCK:-sim}'}
     depends_on: [router]

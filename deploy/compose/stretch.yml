@@ -5,7 +5,8 @@
 # (HELLO_FLEET_PATH), which hold stretch_body's calibrated parameter files; mounted read-only.
 # The devices are the udev names stretch_body opens (Hello Robot's udev rules make them); a device
 # missing on the host stops `up` with an error naming it. A USB reset re-creates the nodes: restart
-# the driver then.
+# the driver then. BASE_POSE_SOURCE=mocap (stretch.env) makes the driver take the base pose from mocap
+# (--base-pose-source, through SM2ITH_BASE_POSE_SOURCE; needs --profile hardware, see deploy/README.md).
 services:
   driver:
     image: sm2ith:stretch
@@ -24,5 +25,6 @@ services:
     environment:
       HELLO_FLEET_PATH: /stretch_user
       HELLO_FLEET_ID: ${HELLO_FLEET_ID:?set HELLO_FLEET_ID to the robot id, e.g. stretch-se3-3001}
+      SM2ITH_BASE_POSE_SOURCE: ${BASE_POSE_SOURCE:-odom}
     volumes:
       - ${HELLO_FLEET_PATH:-~/stretch_user}:/stretch_user:ro

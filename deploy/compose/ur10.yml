@@ -8,8 +8,13 @@
 # Only ur_rtde's ExternalControl-URCap mode (not used by the driver) needs the arm to reach the
 # driver on 50002. zenoh-bridge-ros2dds on the Ridgeback connects to the router: on this machine at
 # tcp/127.0.0.1:7447, from another one at ROUTER_PUBLISH (set it to this machine's address there).
+# BASE_POSE_SOURCE=mocap (ur10.env) makes the driver take the base pose from mocap (--base-pose-source,
+# through SM2ITH_BASE_POSE_SOURCE; needs --profile hardware, see deploy/README.md).
 services:
   driver:
     image: sm2ith:ur
     build:
       args: {EXTRAS: ur}
+    environment:
+      SM2ITH_BASE_POSE_SOURCE: ${BASE_POSE_SOURCE:-odom}
+      SM2ITH_UR_IP: ${UR_IP:-192.168.131.40}  # the arm controller (the driver's --ur-ip)

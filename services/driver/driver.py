@@ -17,6 +17,10 @@ assumes (:func:`~services.driver.supervisor.chain_brake_step`). Substeps are who
 the plant's discrete dynamics are built for at most ten step lengths); a sub-millisecond rest is
 carried to the next tick.
 In lockstep one tick is one control period of 0.1 s: ten 10 ms substeps.
+With a :class:`~services.driver.base_pose.MocapAnchor` (``--base-pose-source mocap``) the driver works in
+the mocap world frame: the backend's base pose (its odometry; the sim's: the simulated truth) is mapped
+through the anchor's correction wherever it is read (the supervisor, the monitor, ``RobotState``), and
+for a holonomic base, whose pseudo-velocity is world-frame, ``(vx, vy)`` is rotated between the two frames.
 """
 
 from __future__ import annotations
@@ -27,8 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas import HumanDetections, HumanTracks, RobotCommand, RobotState, SafetyStatus
+from schemas import HumanDetections, HumanTracks, MocapBasePose, RobotCommand, RobotState, SafetyStatus
 from services.driver.backends.base import Backend
+from services.driver.base_pose import MocapAnchor
 from services.driver.commands import AcceptedCommand, CommandCheck, CommandRejected
 from services.driver.safety_monitor import SafetyMonitor
 from services.driver.supervisor import SafetySupervisor
@@ -48,16 +53,20 @@ class TickResult:
     state: RobotState
     safety: SafetyStatus
     safety_changed: bool
+    #: With a mocap anchor: why the base pose is not anchored to a fresh mocap pose (None: it is, or no anchor).
+    base_pose_stale: str | None = None
 
 
 class Driver:
     """Owns one robot through a :class:`~services.driver.backends.base.Backend` (see the module docstring)."""
 
     def __init__(self, robot, backend: Backend, *, watchdog_s: float = 0.3, max_future_s: float = 0.05,
-                 monitor: SafetyMonitor | None = None) -> None:  # fmt: skip
+                 monitor: SafetyMonitor | None = None, base_pose: MocapAnchor | None = None) -> None:  # fmt: skip
         self.robot = robot
         self.backend = backend
         self.monitor = monitor
+        self.base_pose = base_pose
+        self._world_frame_velocity = robot.base_kind == "holonomic"  # (vx, vy) in the world frame
         self.check = CommandCheck(robot.name, robot.nv, watchdog_s, max_future_s)
         self.supervisor = SafetySupervisor(robot.v_min, robot.v_max, robot.u_min, robot.u_max, watchdog_s,
                                            n_base=monitor.n_base if monitor is not None else None)  # fmt: skip
@@ -117,6 +126,40 @@ class Driver:
             with self._lock:
                 self.monitor.on_detections(msg)
 
+    # ------------------------------------------------------------------ base pose (mocap)
+    def on_mocap(self, msg: MocapBasePose, now_ns: int | None = None) -> None:
+        """Hand ``msg`` to the base pose anchor; raise :class:`~services.driver.base_pose.MocapRejected` (counted).
+
+        ``now_ns``: the time to judge its stamp against (default: the time of the last tick).
+        """
+        with self._lock:
+            now = self.t_ns if now_ns is None else now_ns
+            self.base_pose.on_mocap(msg.stamp_ns, msg.frame, *msg.pose, now_ns=now)
+
+    def _read(self, record_odometry: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The backend's ``(q, ν)``, in the mocap world frame with a base pose anchor.
+
+        ``record_odometry``: first hand the backend's base pose, at the backend's time, to the anchor.
+        """
+        q, nu = self.backend.read_state()
+        anchor = self.base_pose
+        if anchor is None:
+            return q, nu
+        q, nu = np.array(q, dtype=float), np.array(nu, dtype=float)
+        if record_odometry:
+            anchor.on_odometry(self.t_ns, *q[:3])
+        q[:3] = anchor.world_pose(*q[:3])
+        if self._world_frame_velocity:
+            nu[:2] = anchor.world_velocity(*nu[:2])
+        return q, nu
+
+    def _send(self, velocity: np.ndarray) -> None:
+        """Ask the backend for ``velocity`` (given in the frame :meth:`_read` reports)."""
+        if self.base_pose is not None and self._world_frame_velocity:
+            velocity = velocity.copy()
+            velocity[:2] = self.base_pose.odometry_velocity(*velocity[:2])
+        self.backend.send_velocity(velocity)
+
     # ------------------------------------------------------------------ time
     def _substeps(self, t_ns: int) -> list[int]:
         """Substep lengths (ns, whole ms, each <= 10 ms) from the last tick towards ``t_ns``."""
@@ -150,7 +193,7 @@ class Driver:
         t_end = self.t_ns + h_ns
         self.substeps += 1
         try:
-            q, measured = self.backend.read_state()
+            q, measured = self._read()
             was = self.supervisor.state
             decision = self.supervisor.decide(t_end, h, self.last_velocity, measured)
             velocity = decision.velocity
@@ -162,10 +205,10 @@ class Driver:
             if decision.state == "stopped" and was == "stopping":
                 self.backend.stop()  # at rest: hold (hardware: engage its own stop)
             else:
-                self.backend.send_velocity(velocity)
+                self._send(velocity)
             if self.backend.simulated:
                 self.backend.advance(h)
-                measured_after = self.backend.read_state()[1]
+                measured_after = self._read()[1]
                 self.supervisor.settle(velocity, measured_after)
                 if self.monitor is not None:
                     self.monitor.settle(velocity, measured_after)
@@ -186,7 +229,7 @@ class Driver:
     # ------------------------------------------------------------------ outputs
     def _result(self, t_ns: int) -> TickResult:
         try:
-            q, nu = self.backend.read_state()
+            q, nu = self._read(record_odometry=True)
             self._last_read = (q, nu)
         except Exception as exc:  # report the last state read, in fault
             self._fail(f"backend error: {exc!r}")
@@ -221,11 +264,13 @@ class Driver:
         key = (safety_state, self.fault)  # not the reason: its text carries the command's age and distances
         changed = key != self._last_safety_key
         self._last_safety_key = key
-        return TickResult(state, safety, changed)
+        stale = self.base_pose.stale_reason(t_ns) if self.base_pose is not None else None
+        return TickResult(state, safety, changed, stale)
 
     def summary(self) -> str:
         """One line for the heartbeat: safety state, accepted and rejected command counts."""
         rejected = ", ".join(f"{k} {v}" for k, v in sorted(self.rejected.items())) or "none"
         monitor = self.monitor.summary() if self.monitor is not None else "separation monitor off"
+        base_pose = f", {self.base_pose.summary(self.t_ns)}" if self.base_pose is not None else ""
         return (f"safety {self.supervisor.state}, commands accepted {self.accepted}, rejected: {rejected}, {monitor}"
-                + (f", FAULT {self.fault}" if self.fault else ""))  # fmt: skip
+                + base_pose + (f", FAULT {self.fault}" if self.fault else ""))  # fmt: skip

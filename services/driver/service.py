@@ -4,15 +4,26 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import threading
 from collections.abc import Sequence
 
 import numpy as np
 
 import robots
-from schemas import HumanDetections, HumanTracks, RobotCommand, RobotState, SafetyStatus, WorldClock, WorldGroundTruth
+from schemas import (
+    HumanDetections,
+    HumanTracks,
+    MocapBasePose,
+    RobotCommand,
+    RobotState,
+    SafetyStatus,
+    WorldClock,
+    WorldGroundTruth,
+)
 from services.driver import __doc__ as DRIVER_DOC
 from services.driver.backends import BACKENDS, HARDWARE_ROBOT, BackendUnavailable, SimBackend
+from services.driver.base_pose import MocapAnchor, MocapRejected
 from services.driver.commands import CommandRejected
 from services.driver.driver import Driver, TickResult
 from services.driver.lockstep import LockstepGate
@@ -29,6 +40,11 @@ SERVICE = "driver"
 EXIT_BAD_INPUT = 2
 EXIT_BACKEND_UNAVAILABLE = 3
 DEFAULT_MAX_FUTURE_S = 0.05
+BASE_POSE_SOURCES = ("odom", "mocap")
+#: The default of ``--base-pose-source`` (the compose hardware overrides set it; see deploy/README.md).
+BASE_POSE_SOURCE_ENV = "SM2ITH_BASE_POSE_SOURCE"
+#: The default of ``--ur-ip`` (deploy/compose/ur10.yml sets it from UR_IP).
+UR_IP_ENV = "SM2ITH_UR_IP"
 #: ``--safety-*`` option -> :class:`SeparationParameters` field.
 MONITOR_OPTIONS = {
     "safety_human_speed": "human_speed",
@@ -84,6 +100,15 @@ def make_monitor(args: argparse.Namespace, model) -> SafetyMonitor | None:
     return SafetyMonitor(model, params)
 
 
+def make_base_pose(args: argparse.Namespace, max_future_s: float) -> MocapAnchor | None:
+    """The mocap anchor ``--base-pose-source mocap`` asks for (None: the odometry as it is)."""
+    if args.base_pose_source not in BASE_POSE_SOURCES:  # from the environment: argparse did not check it
+        raise StartError(f"{BASE_POSE_SOURCE_ENV}={args.base_pose_source!r}: expected one of {BASE_POSE_SOURCES}")
+    if args.base_pose_source == "odom":
+        return None
+    return MocapAnchor(args.mocap_frame, args.mocap_max_age_s, max_future_s)
+
+
 def make_backend(args: argparse.Namespace, model, q0: np.ndarray, node: Node):
     """The backend ``args.backend`` (raises :class:`BackendUnavailable` for missing hardware)."""
     if args.backend == "sim":
@@ -115,6 +140,8 @@ class DriverService:
         self.safety_pub = node.publisher(SafetyStatus)
         self.reject_log = RateLimitedLog(node.log, node.config.reject_log_s)
         self.command_key = node.key(RobotCommand)
+        self.mocap_key = node.key(MocapBasePose)
+        self._base_pose_fresh: bool | None = None
         self._last_status_ns: int | None = None
         self._last_safety = ""
         self.gate: LockstepGate[WorldClock] = LockstepGate()
@@ -134,6 +161,16 @@ class DriverService:
             self.node.stats.count_rejected(f"{self.command_key} ({exc.reason})")  # shows in the heartbeat
             self.reject_log.log(logging.WARNING, exc.reason,
                                 f"rejected RobotCommand seq {msg.seq} ({exc.reason} #{n}): {exc}")  # fmt: skip
+
+    def on_mocap(self, msg: MocapBasePose) -> None:
+        now = None if self.follow_world else self.node.clock.now_ns()
+        try:
+            self.driver.on_mocap(msg, now)
+        except MocapRejected as exc:
+            n = self.driver.base_pose.rejected[exc.reason]
+            self.node.stats.count_rejected(f"{self.mocap_key} ({exc.reason})")
+            self.reject_log.log(logging.WARNING, "mocap " + exc.reason,
+                                f"rejected MocapBasePose seq {msg.seq} ({exc.reason} #{n}): {exc}")  # fmt: skip
 
     def on_tracks(self, msg: HumanTracks) -> None:
         self.driver.on_tracks(msg)
@@ -195,18 +232,33 @@ class DriverService:
 
     def publish(self, result: TickResult) -> None:
         self.state_pub.put(result.state)
+        self._watch_base_pose(result.base_pose_stale)
         t = result.safety.stamp_ns
         due = self._last_status_ns is None or t - self._last_status_ns >= self.status_period_ns or t < self._last_status_ns
         if result.safety_changed or due:
             self.safety_pub.put(result.safety)
             self._last_status_ns = t
-            self.node.set_state("degraded" if self.driver.fault else "running", self.driver.summary())
+            degraded = self.driver.fault or result.base_pose_stale
+            self.node.set_state("degraded" if degraded else "running", self.driver.summary())
         if result.safety_changed:
             safety = result.safety
             level = logging.WARNING if safety.state == "stopping" or self.driver.fault else logging.INFO
             self.node.log.log(level, "safety %s -> %s%s", self._last_safety or "start", safety.state,
                               f": {safety.reason}" if safety.reason else "")  # fmt: skip
             self._last_safety = safety.state
+
+    def _watch_base_pose(self, stale: str | None) -> None:
+        """Log each change between a base pose anchored to fresh mocap poses and a stale one."""
+        fresh = stale is None
+        if self.driver.base_pose is None or fresh == self._base_pose_fresh:
+            return
+        self._base_pose_fresh = fresh
+        if fresh:
+            self.node.log.info("base pose anchored to fresh mocap poses")
+            return
+        carried = "the last mocap-anchored pose carried by" if self.driver.base_pose.accepted else "the bare"
+        self.node.log.warning("base pose STALE: %s; reporting %s odometry (heartbeat 'degraded' until fresh mocap "
+                              "poses arrive)", stale, carried)  # fmt: skip
 
 
 def drive(node: Node, args: argparse.Namespace) -> int:
@@ -217,6 +269,8 @@ def drive(node: Node, args: argparse.Namespace) -> int:
             raise StartError(f"--backend {args.backend} drives real hardware on wall time: drop --clock sim")
         model = robots.get_robot(name)
         monitor = make_monitor(args, model)
+        max_future = node.config.max_future_s or DEFAULT_MAX_FUTURE_S
+        base_pose = make_base_pose(args, max_future)
     except StartError as exc:
         node.log.error("%s", exc)
         return EXIT_BAD_INPUT
@@ -228,8 +282,8 @@ def drive(node: Node, args: argparse.Namespace) -> int:
     except BackendUnavailable as exc:
         node.log.error("backend %s cannot start: %s", args.backend, exc)
         return EXIT_BACKEND_UNAVAILABLE
-    max_future = node.config.max_future_s or DEFAULT_MAX_FUTURE_S
-    driver = Driver(model, backend, watchdog_s=args.watchdog_s, max_future_s=max_future, monitor=monitor)
+    driver = Driver(model, backend, watchdog_s=args.watchdog_s, max_future_s=max_future, monitor=monitor,
+                    base_pose=base_pose)  # fmt: skip
     follow_world = node.config.clock == "sim"
     service = DriverService(node, driver, args.status_period_s, follow_world)
     node.subscribe(RobotCommand, service.on_command, max_age_s=None, max_future_s=None)
@@ -239,6 +293,10 @@ def drive(node: Node, args: argparse.Namespace) -> int:
         node.log.info("separation monitor on: %s", monitor.params)
     else:
         node.log.warning("separation monitor OFF (--safety-monitor off): humans are not monitored by the driver")
+    if base_pose is not None:  # the anchor judges the data's age itself
+        node.subscribe(MocapBasePose, service.on_mocap, max_age_s=None, max_future_s=None)
+        node.log.info("base pose from mocap (%s, frame %r, max age %g s), carried by odometry between poses",
+                      service.mocap_key, base_pose.frame, args.mocap_max_age_s)  # fmt: skip
     if follow_world:
         node.subscribe(WorldClock, service.on_world_clock, max_age_s=None, max_future_s=None)
         node.subscribe(WorldGroundTruth, service.on_ground_truth, max_age_s=None, max_future_s=None)
@@ -248,7 +306,7 @@ def drive(node: Node, args: argparse.Namespace) -> int:
         source = f"wall time at {args.rate_hz:g} Hz"
     node.log.info("driving %s with backend %s on %s, start q %s, watchdog %.2f s", name, args.backend, source,
                   np.round(q0, 3).tolist(), args.watchdog_s)  # fmt: skip
-    node.set_state("running", driver.summary())
+    node.set_state("running" if base_pose is None else "degraded", driver.summary())  # mocap: no pose yet
     try:
         node.run_forever()
     finally:
@@ -265,7 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
         SERVICE, DRIVER_DOC,
         inputs=[Topic(RobotCommand), Topic(WorldClock, note="sim backend: the ticks it integrates to"),
                 Topic(WorldGroundTruth, note="sim backend, restarted: the robot's configuration to resume at"),
-                Topic(HumanTracks, note="safety monitor"), Topic(HumanDetections, note="safety monitor")],
+                Topic(HumanTracks, note="safety monitor"), Topic(HumanDetections, note="safety monitor"),
+                Topic(MocapBasePose, note="--base-pose-source mocap")],
         outputs=[Topic(RobotState), Topic(SafetyStatus, note="on change and every --status-period-s")],
     )  # fmt: skip
     drv = parser.add_argument_group("driver options")
@@ -279,9 +338,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="publish SafetyStatus at least this often, s of the node's clock (default 0.1)")  # fmt: skip
     drv.add_argument("--rate-hz", type=positive_float, default=100.0,
                      help="tick rate on wall time (hardware, or sim with --clock real), default 100")  # fmt: skip
+    add_base_pose_options(parser)
     add_monitor_options(parser)
     hw = parser.add_argument_group("ridgeback_ur10 backend")
-    hw.add_argument("--ur-ip", default="192.168.131.40", help="UR10 controller address (default 192.168.131.40)")
+    hw.add_argument("--ur-ip", default=os.environ.get(UR_IP_ENV, "192.168.131.40"),
+                    help=f"UR10 controller address (default: ${UR_IP_ENV}, else 192.168.131.40)")  # fmt: skip
     hw.add_argument("--cmd-vel-key", default="cmd_vel",
                     help="the base's velocity topic: with the bridge its Zenoh key (default cmd_vel)")  # fmt: skip
     hw.add_argument("--odom-key", default="odom",
@@ -290,6 +351,25 @@ def build_parser() -> argparse.ArgumentParser:
                     help="wait this long for the first odometry at start, s (default 3)")  # fmt: skip
     add_transport_options(hw)
     return parser
+
+
+def add_base_pose_options(parser: argparse.ArgumentParser) -> None:
+    """``--base-pose-source`` and the mocap anchor's options (see services/driver/base_pose.py)."""
+    pose = parser.add_argument_group(
+        "base pose", "where RobotState's base pose (q[:3], base_pose) comes from; the controller plans from it")
+    pose.add_argument("--base-pose-source", choices=BASE_POSE_SOURCES,
+                      default=os.environ.get(BASE_POSE_SOURCE_ENV, "odom"),
+                      help="odom: the backend's odometry (sim: the simulated truth) anchored at the start pose; it "
+                           "drifts on hardware. mocap: the newest MocapBasePose (services.mocap, robot.body set) "
+                           "moved by the odometry increment since its stamp, so the pose is mocap's world frame at "
+                           "the driver's rate; with no mocap pose newer than --mocap-max-age-s it stays the last "
+                           "anchored pose carried by odometry and the heartbeat says 'degraded' (default: "
+                           f"${BASE_POSE_SOURCE_ENV}, else odom)")  # fmt: skip
+    pose.add_argument("--mocap-max-age-s", type=positive_float, default=0.5,
+                      help="mocap: reject poses older than this, and report the base pose stale when none newer has "
+                           "arrived, s of the node's clock (default 0.5)")  # fmt: skip
+    pose.add_argument("--mocap-frame", default="world", metavar="FRAME",
+                      help="mocap: reject poses in another frame (the mocap config's frame:, default world)")
 
 
 def add_monitor_options(parser: argparse.ArgumentParser) -> None:

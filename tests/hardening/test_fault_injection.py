@@ -46,8 +46,11 @@ from services.recorder.recover import recover
 from tests.integration.stack_kit import Observer, dump_logs, full_stack, read_summary
 
 NS = 1e9
-#: How long a process stays frozen (longer than the driver's 0.3 s watchdog).
+#: How long a process stays frozen (longer than the driver's 0.3 s watchdog) ...
 FREEZE_S = 1.0
+#: ... and, off the command path, for as long as it takes (at most this) for MIN_WHILE_DOWN commands to arrive
+#: without it: on a loaded machine a 1 s freeze may hold fewer, which says nothing about a dependency.
+FREEZE_MAX_S, MIN_WHILE_DOWN = 30.0, 2
 #: Commands are counted over at least this long from the start of a fault (wall s).
 WINDOW_S = 1.0
 #: Wall seconds a faulted service gets to be back and the commands to flow again: a bound for a hung recovery,
@@ -88,7 +91,7 @@ class Fault:
     stop_age_s: float | None = None  # the driver's own view: its last command's age in that status
     stop_seen_by: str = ""  # "observer" (its SafetyStatus) or "driver log" (the observer reconnected too late)
     commands_during: int = 0  # commands that arrived in the fault's first WINDOW_S (or while it lasted)
-    commands_while_down: int = 0  # commands that arrived in the WINDOW_S (at least) from the process's cut
+    commands_while_down: int = 0  # commands that arrived from the process's cut until it was live again (>= WINDOW_S)
     driver_log_from: int = 0  # the driver's output lines before the fault
     fault_s: float = 0.0  # how long the fault lasted (wall)
 
@@ -157,7 +160,7 @@ class FaultRun:
     def inject(self, name: str, kind: str) -> Fault:
         stack = self.stack
         if name in COMMAND_PATH:  # so that the stop is a real stop, from speed
-            assert self.observer.wait_for(self.driving, 60), f"the robot never drove before {name} {kind}"
+            assert self.observer.wait_for(self.driving, RECOVERY_S), f"the robot never drove before {name} {kind}"
         before = dict(stack.pids)
         fault = Fault(name, kind, time.monotonic(), before[name], driver_log_from=len(stack.logs("driver")))
         if kind == "kill":
@@ -177,6 +180,9 @@ class FaultRun:
             stack.kill(name, signal.SIGSTOP)
             fault.cut = time.monotonic()
             time.sleep(FREEZE_S)
+            if name not in COMMAND_PATH + ("world",):  # the world frozen, simulated time stands still
+                self.observer.wait_for(lambda: len(self.arrivals(RobotCommand, fault.cut)) >= MIN_WHILE_DOWN,
+                                       FREEZE_MAX_S - FREEZE_S)  # fmt: skip
             stack.kill(name, signal.SIGCONT)
         else:
             stack.stop(name, grace_s=5.0)
@@ -185,10 +191,12 @@ class FaultRun:
         ended = time.monotonic()
         fault.fault_s = ended - fault.started
         window_end = fault.started + fault.window_s
-        down_end = fault.cut + max(ended - fault.cut, WINDOW_S)
         assert self.observer.wait_for(lambda: self.recovered(fault, ended), RECOVERY_S), (
             f"{name} {kind}: no recovery within {RECOVERY_S} s\n" + dump_logs(self.stack, tail=25))  # fmt: skip
         fault.recovered_s = time.monotonic() - ended
+        # down from the cut until the new process is live (kill, restart) or thawed (stop), WINDOW_S at least
+        back = [t for t, n, alive in self.alive_events if t > fault.cut and n == name and alive]
+        down_end = fault.cut + max((back[0] if back and kind != "stop" else ended) - fault.cut, WINDOW_S)
         self.observer.wait_for(lambda: time.monotonic() > max(window_end, down_end), 2 * WINDOW_S)
         arrived = [t for t, _ in self.observer.timed(RobotCommand)]
         fault.commands_during = sum(1 for t in arrived if fault.started < t <= window_end)
@@ -337,7 +345,7 @@ def test_faults_on_the_periphery_leave_the_control_chain_running_and_a_killed_se
     # simulated time stood still
     for f in run.faults:
         if f.service != "world":
-            assert f.commands_while_down >= 2, f.line()
+            assert f.commands_while_down >= MIN_WHILE_DOWN, f.line()
     check_no_collision(run, stack)
     # a restarted sequencer starts its mission over (its progress lives in its memory)
     assert missions == 2
