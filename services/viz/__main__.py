@@ -28,9 +28,9 @@ from schemas import (
 from services.recorder.reading import RecordingError, read_messages
 from services.recorder.selection import ALL_KEYS, KeySelection
 from services.runtime import Node, Topic, run_node, service_parser
-from services.runtime.cli import positive_float, positive_int, setup_logging
+from services.runtime.cli import non_negative_float, positive_float, positive_int, setup_logging
 from services.viz import __doc__ as VIZ_DOC
-from services.viz.logger import DEFAULT_QUEUE, VizLogger
+from services.viz.logger import DEFAULT_MAX_RATE_HZ, DEFAULT_QUEUE, THINNED, VizLogger
 from services.viz.sinks import (
     DEFAULT_ROTATE_MB, DEFAULT_VIEWER_PORT, FileRotation, SinkOptions, close_recording, open_recording, unused_path,
 )
@@ -81,6 +81,10 @@ def live_parser() -> argparse.ArgumentParser:
     parser.add_argument("--queue", type=positive_int, default=DEFAULT_QUEUE,
                         help=f"messages buffered for drawing (default {DEFAULT_QUEUE}); "
                              "overflow is dropped and counted")  # fmt: skip
+    parser.add_argument("--max-rate-hz", type=non_negative_float, default=DEFAULT_MAX_RATE_HZ,
+                        help=f"draw each of {', '.join(m.__name__ for m in THINNED)} at most this often, by its "
+                             f"stamps (default {DEFAULT_MAX_RATE_HZ:g}: the control rate; 0: every message). Drawing "
+                             "the 50-100 Hz streams in full costs most of the viz's CPU; the recorder keeps them all")  # fmt: skip
     return parser
 
 
@@ -102,7 +106,7 @@ def serve(node: Node, args: argparse.Namespace) -> int:
     elif options.save:
         node.log.info("the file %s is not cut into parts (--rotate-mb needs --save as the only sink)", options.save)
     viz = VizLogger(recording, queue_size=args.queue, after_log=rotation.after_log if rotation else None,
-                    wall_clock=node.config.clock == "real")  # the timeline's kind: the robot's clock, as the viz's
+                    wall_clock=node.config.clock == "real", max_rate_hz=args.max_rate_hz)  # the timeline's kind: the robot's clock, as the viz's
     viz.start()
     for model in DRAWN:
         node.subscribe(model, viz.submit)

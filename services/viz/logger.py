@@ -3,6 +3,11 @@
 Rerun's current time is per thread, and Zenoh calls subscribers on its own threads, so messages
 go through a bounded queue to one logging thread. A full queue drops the message; drops are
 counted and reported (the viz is a view, it must never slow the robot down).
+
+The high-rate streams (:data:`THINNED`: 50 Hz tracks and detections, predictions answering each of them,
+100 Hz states on hardware) are thinned to at most ``max_rate_hz`` per stream by their stamps before they are
+queued: drawing them at full rate cost the viz most of its CPU (a 30 s run: 14 of 56 s in the tracks alone),
+for frames no one can tell apart. Thinned messages are counted, not lost: the recorder keeps every one.
 """
 
 from __future__ import annotations
@@ -16,13 +21,19 @@ from collections.abc import Callable
 
 import rerun as rr
 
-from schemas import Message, ServiceHeartbeat
+from schemas import (
+    HumanDetections, HumanPredictions, HumanTracks, Message, RobotState, SafetyStatus, ServiceHeartbeat, WorldGroundTruth,
+)
 from services.runtime.pubsub import RateLimitedLog
 from services.viz.scene import TIMELINE, SceneConverter, TimeMapper
 
 log = logging.getLogger("sm2ith.viz")
 
 DEFAULT_QUEUE = 2000
+#: Streams drawn at most ``max_rate_hz`` (by stamp); the others (plans, hierarchies, events, ...) all.
+THINNED = (HumanTracks, HumanDetections, HumanPredictions, RobotState, WorldGroundTruth, SafetyStatus)
+#: Default of ``max_rate_hz``: the control rate, one frame per plan.
+DEFAULT_MAX_RATE_HZ = 10.0
 #: A drop or draw error within this many seconds keeps the viz ``degraded``.
 DEGRADED_FOR_S = 5.0
 _STOP = object()
@@ -33,8 +44,11 @@ class VizLogger:
 
     def __init__(self, recording: rr.RecordingStream, converter: SceneConverter | None = None,
                  queue_size: int = DEFAULT_QUEUE, after_log: Callable[[], None] | None = None,
-                 wall_clock: bool | None = None) -> None:  # fmt: skip
+                 wall_clock: bool | None = None, max_rate_hz: float | None = None) -> None:  # fmt: skip
         self.recording = recording
+        self._min_gap_ns = int(1e9 / max_rate_hz) if max_rate_hz else 0  # None or 0: draw every message
+        self._last_drawn: dict[type, int] = {}
+        self.thinned = 0
         self.after_log = after_log  # e.g. a file rotation's check, on the logging thread
         self.converter = converter or SceneConverter()
         self.times = TimeMapper(wall_clock)  # None: the kind of the first stamp
@@ -71,7 +85,23 @@ class VizLogger:
             self.logged[type(msg).__name__] += 1
         return len(items)
 
+    def _thin(self, msg: Message) -> bool:
+        """Whether ``msg`` falls within ``1 / max_rate_hz`` after the last one drawn of its stream."""
+        kind = type(msg)
+        if not self._min_gap_ns or kind not in THINNED:
+            return False
+        with self._lock:
+            last = self._last_drawn.get(kind)
+            if last is not None and 0 <= msg.stamp_ns - last < self._min_gap_ns:  # a clock that went back: drawn
+                self.thinned += 1
+                return True
+            self._last_drawn[kind] = msg.stamp_ns
+        return False
+
     def submit(self, msg: Message) -> bool:
+        """Queue ``msg`` for drawing; False if it was not (thinned, or the queue is full)."""
+        if self._thin(msg):
+            return False
         try:
             self._queue.put_nowait(msg)
             return True
@@ -114,6 +144,6 @@ class VizLogger:
         with self._lock:
             total = sum(self.logged.values())
             detail = (f"logged {total} messages, queued {self._queue.qsize()}, dropped {self.dropped} (queue full), "
-                      f"draw errors {self.errors}")
+                      f"thinned {self.thinned}, draw errors {self.errors}")
             degraded = time.monotonic() - self._last_problem < DEGRADED_FOR_S
         return ("degraded" if degraded else "running"), detail

@@ -36,8 +36,9 @@ DRAWN_ENTITIES = ("/world/plan/base", "/world/plan/ee", "/world/plan/humans", "/
 
 
 def _logged(detail: str) -> int:
-    found = re.search(r"logged (\d+) messages", detail)
-    return int(found.group(1)) if found else -1
+    """Messages drawn or thinned (the high-rate streams are drawn at most --max-rate-hz)."""
+    drawn, thinned = re.search(r"logged (\d+) messages", detail), re.search(r"thinned (\d+)", detail)
+    return int(drawn.group(1)) + int(thinned.group(1)) if drawn and thinned else -1
 
 
 def test_live_viz_writes_a_valid_rrd_with_plans_and_predictions(router_process, client_config, services, tmp_path):
