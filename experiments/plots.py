@@ -116,8 +116,31 @@ def _levels(records: list[dict[str, Any]], field: str, **where: Any) -> list[Any
 
 
 # ------------------------------------------------------------------ per study
+#: Shades of the weighted sum's colour, lightest for the lowest ratio (Study A runs it at several).
+WEIGHTED_SHADES = ("#ffbb78", "#ff7f0e", "#a05000", "#603000")
+
+
+def by_weight_ratio(records: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], tuple[str, ...]]:
+    """The records with each weighted run's method named by its ratio (``weighted 10:1``), and the methods
+    in order: SM²ITH, then the ratios from the lowest (colours and labels registered)."""
+    ratios = sorted({float(r["weight_ratio"]) for r in records
+                     if r.get("method") == "weighted" and r.get("weight_ratio") not in (None, "")})  # fmt: skip
+    named = []
+    for r in records:
+        if r.get("method") == "weighted" and r.get("weight_ratio") not in (None, ""):
+            r = {**r, "method": f"weighted {float(r['weight_ratio']):g}:1"}
+        named.append(r)
+    for i, w in enumerate(ratios):
+        name = f"weighted {w:g}:1"
+        METHOD_COLORS.setdefault(name, WEIGHTED_SHADES[min(i, len(WEIGHTED_SHADES) - 1)])
+        METHOD_LABELS.setdefault(name, f"Weighted {w:g}:1")
+    weighted = tuple(f"weighted {w:g}:1" for w in ratios) or ("weighted",)
+    return named, ("sm2ith",) + weighted
+
+
 def figures_a(records: list[dict[str, Any]], out: Path) -> list[Path]:
-    methods = ("sm2ith", "weighted")
+    records, methods = by_weight_ratio(records)
+
     def by_nh(task: str) -> list[tuple[str, dict[str, Any]]]:
         return [(_humans(n), {"n_h": n}) for n in _levels(records, "n_h", task=task)]
 
