@@ -75,7 +75,7 @@ def stack(router_process, client_config, tmp_path):
     node = Node(client_config("predictor_test", endpoint), handle_signals=False)
     answers = Answers()
     node.subscribe(HumanPredictions, answers)
-    pub = node.publisher(HumanTracks)
+    pub = node.publisher(HumanTracks, reliable=True)  # a burst must reach the predictor whole (no congestion drop)
     started: list[Predictor] = []
 
     def start(*args: str) -> Predictor:
