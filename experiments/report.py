@@ -58,11 +58,26 @@ def claims_a(records: list[dict[str, Any]]) -> list[Claim]:
         Claim("A4", "Cup (B ≥ E): SM²ITH completes the navigation task faster (navigation time).",
               "Section V-A, Fig. 4c", checks("cup", "nav_time_s", "lower") + checks("cup", "goal_arrival_s", "lower"),
               note=f"`nav_time_s`: mission started → done (completed runs only); `goal_arrival_s`: until the base "
-                   f"first came within {ARRIVAL_M} m of the goal (also counts runs the sequencer never completed)."),
+                   f"first came within {ARRIVAL_M} m of the goal (also counts runs the sequencer never completed). "
+                   "The base line is time-indexed (its reference moves at the cruise speed whatever the base does), so "
+                   "a base that keeps up arrives when the reference does: navigation time measures the reference, "
+                   "and the base path deviation (A5) is the cup's discriminating metric."),
         Claim("A5", "Cup (B ≥ E): SM²ITH deviates less from the optimal base path.", "Section V-A, Fig. 4d",
-              checks("cup", "path_deviation_m", "lower")),
+              checks("cup", "path_deviation_m", "lower"), note=A5_NOTE),
         safety_claim("A6"),
     ]  # fmt: skip
+
+
+#: What binds in the cup (measured in process: ``python -m experiments.hierarchy_probe``).
+A5_NOTE = ("What binds: the hierarchy is strict within each plan, not over the closed loop. Each step's second "
+           "level (the cup held out) leaves the arm extended towards the person walking at it; the next step's "
+           "first level starts from that state and, within its 1 s horizon and the arm's acceleration limits, "
+           "clears the arm partly by swinging the base. In process (`python -m experiments.hierarchy_probe`, the "
+           "scene's h1 alone, not reacting) the base line alone keeps the base 2.7 mm from the line on average "
+           "(peak 8.0 mm, peak yaw 0.044 rad); SM²ITH with the cup below it 6.2 mm (peak 19.9 mm, yaw 0.19 rad), "
+           "the weighted sum 6.1 mm at 100:1 and 7.1 mm at 10:1, with mean EE errors of 64, 162 and 120 mm. So the "
+           "weighted sum at 100:1 matches or beats SM²ITH on the base only by giving up the cup (the weight-ratio "
+           "table below): a property of a per-step lexicographic MPC with a short horizon, not of the simulation.")
 
 
 # ------------------------------------------------------------------ Study B
