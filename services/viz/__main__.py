@@ -132,6 +132,8 @@ def convert_main(argv: Sequence[str]) -> int:
                                      description="Draw an MCAP recording into Rerun (offline).")  # fmt: skip
     parser.add_argument("inputs", nargs="+", metavar="FILE.mcap", help="recording files or directories")
     parser.add_argument("--keys", action="append", metavar="EXPR", help=f"key expressions to draw (default {ALL_KEYS})")
+    parser.add_argument("--max-rate-hz", type=non_negative_float, default=0.0,
+                        help="draw each high-rate stream at most this often, by stamp (default 0: every message)")
     _add_sink_options(parser)
     args = parser.parse_args(argv)
     log = setup_logging(SERVICE)
@@ -139,7 +141,7 @@ def convert_main(argv: Sequence[str]) -> int:
         recording = open_recording(_sink_options(args), recording_name="replayed recording")
     except (ValueError, RuntimeError, OSError) as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
-    viz = VizLogger(recording)
+    viz = VizLogger(recording, max_rate_hz=args.max_rate_hz)
     selection = KeySelection(args.keys or [ALL_KEYS])
     skipped: Counter[str] = Counter()
     try:
@@ -148,18 +150,21 @@ def convert_main(argv: Sequence[str]) -> int:
             if model is None or not viz.converter.handles(model):
                 continue
             try:
-                viz.log_message(decode(model, message.data))
+                msg = decode(model, message.data)
             except DecodeError as exc:
                 skipped[message.key] += 1
                 if skipped[message.key] == 1:
                     log.warning("skipping invalid %s on %s: %s", model.__name__, message.key, exc)
+                continue
+            if not viz.thin(msg):
+                viz.log_message(msg)
     except RecordingError as exc:
         log.error("%s", exc)
         return 1
     finally:
         close_recording(recording)
-    print(f"drew {sum(viz.logged.values())} messages ({dict(viz.logged)}); skipped invalid: {dict(skipped)}; "
-          f"draw errors: {viz.errors}")  # fmt: skip
+    print(f"drew {sum(viz.logged.values())} messages ({dict(viz.logged)}); thinned {viz.thinned}; skipped invalid: "
+          f"{dict(skipped)}; draw errors: {viz.errors}")  # fmt: skip
     return 0
 
 

@@ -85,7 +85,7 @@ class VizLogger:
             self.logged[type(msg).__name__] += 1
         return len(items)
 
-    def _thin(self, msg: Message) -> bool:
+    def thin(self, msg: Message) -> bool:
         """Whether ``msg`` falls within ``1 / max_rate_hz`` after the last one drawn of its stream."""
         kind = type(msg)
         if not self._min_gap_ns or kind not in THINNED:
@@ -100,7 +100,7 @@ class VizLogger:
 
     def submit(self, msg: Message) -> bool:
         """Queue ``msg`` for drawing; False if it was not (thinned, or the queue is full)."""
-        if self._thin(msg):
+        if self.thin(msg):
             return False
         try:
             self._queue.put_nowait(msg)
