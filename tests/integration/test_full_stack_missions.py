@@ -21,7 +21,7 @@ SCENES = REPO / "deploy" / "scenes"
 #: The person crosses the room in front of the robot's first leg, about when the robot gets there.
 STRETCH_WALKER = {"kind": "reactive", "start": [0.0, 2.5], "waypoints": [[0.0, -2.5]], "route": "once",
                   "speed": 0.6, "start_delay_s": 8.0}  # fmt: skip
-RUN_TIMEOUT_S = 420.0
+RUN_TIMEOUT_S = 840.0  # wall s: a hang guard for a lockstep mission (428 s here for the Stretch at a load of ~10)
 
 
 def stretch_scene(folder) -> str:
@@ -32,6 +32,7 @@ def stretch_scene(folder) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(RUN_TIMEOUT_S + 120)
 @pytest.mark.parametrize("robot", ["ridgeback_ur10", "stretch3"])
 def test_full_stack_completes_a_pick_and_place_without_collisions(robot, tmp_path):
     scene = "fig6_ridgeback_1h" if robot == "ridgeback_ur10" else stretch_scene(tmp_path)
