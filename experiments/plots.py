@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from experiments.table import select, values  # noqa: E402
+from experiments.table import select, values, weight_ratio_of  # noqa: E402
 
 METHOD_COLORS = {"sm2ith": "#1f77b4", "weighted": "#ff7f0e", "cvmm": "#2ca02c", "react": "#d62728"}
 METHOD_LABELS = {"sm2ith": "SM²ITH", "weighted": "Weighted", "cvmm": "CVMM", "react": "React"}
@@ -123,13 +123,9 @@ WEIGHTED_SHADES = ("#ffbb78", "#ff7f0e", "#a05000", "#603000")
 def by_weight_ratio(records: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], tuple[str, ...]]:
     """The records with each weighted run's method named by its ratio (``weighted 10:1``), and the methods
     in order: SM²ITH, then the ratios from the lowest (colours and labels registered)."""
-    ratios = sorted({float(r["weight_ratio"]) for r in records
-                     if r.get("method") == "weighted" and r.get("weight_ratio") not in (None, "")})  # fmt: skip
-    named = []
-    for r in records:
-        if r.get("method") == "weighted" and r.get("weight_ratio") not in (None, ""):
-            r = {**r, "method": f"weighted {float(r['weight_ratio']):g}:1"}
-        named.append(r)
+    ratios = sorted({w for w in map(weight_ratio_of, records) if w is not None})
+    named = [r if weight_ratio_of(r) is None else {**r, "method": f"weighted {weight_ratio_of(r):g}:1"}
+             for r in records]  # fmt: skip
     for i, w in enumerate(ratios):
         name = f"weighted {w:g}:1"
         METHOD_COLORS.setdefault(name, WEIGHTED_SHADES[min(i, len(WEIGHTED_SHADES) - 1)])

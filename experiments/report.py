@@ -16,7 +16,7 @@ from experiments.claims import Check, Claim, RateCheck, render
 from experiments.metrics import ARRIVAL_M, PERSONAL_SPACE_M, RETREAT_MIN_M, SETTLE_M
 from experiments.plots import METHOD_LABELS, ROBOT_LABELS
 from experiments.studies import STUDY_TITLES
-from experiments.table import STEP_COLUMNS, levels, select, values
+from experiments.table import STEP_COLUMNS, levels, select, values, weight_ratio_of
 from experiments.verdicts import CLAIMS_FILE, at_default_ratio, evaluate, monitor_of, verdict_table, write_claims
 
 ROBOTS = ("ridgeback_ur10", "stretch3")
@@ -239,8 +239,7 @@ def weight_ratio_table(records: list[dict[str, Any]]) -> list[str]:
     """Study A, per scene and monitor setting: both tasks' medians for SM²ITH and each weight ratio of the
     weighted sum, and which ratio did best on the top task (the paper: "the optimal weights are not
     consistent across scenarios")."""
-    ratios = sorted({float(r["weight_ratio"]) for r in records if r.get("method") == "weighted"
-                     and r.get("weight_ratio") not in (None, "")})  # fmt: skip
+    ratios = sorted({w for w in map(weight_ratio_of, records) if w is not None})
     if not ratios:
         return ["No weighted runs.", ""]
     head = ["task", "humans", "monitor", "metric", "SM²ITH"] + [f"weighted {w:g}:1" for w in ratios] + ["best ratio"]
@@ -250,9 +249,7 @@ def weight_ratio_table(records: list[dict[str, Any]]) -> list[str]:
         if task not in A_PRIORITY_METRIC:
             continue
         for metric in (A_PRIORITY_METRIC[task], A_SECOND_METRIC[task]):
-            by_ratio = {w: _median([r for r in group if r.get("method") == "weighted" and r.get("weight_ratio")
-                                    not in (None, "") and float(r["weight_ratio"]) == w], metric)
-                        for w in ratios}  # fmt: skip
+            by_ratio = {w: _median([r for r in group if weight_ratio_of(r) == w], metric) for w in ratios}
             best = _best_ratio(by_ratio) if metric == A_PRIORITY_METRIC[task] else "(second task)"
             cells = [str(task), str(n), monitor, metric, _fmt(_median(select(group, method="sm2ith"), metric))]
             lines.append("| " + " | ".join(cells + [_fmt(by_ratio[w]) for w in ratios] + [best]) + " |")

@@ -72,6 +72,12 @@ def read_csv(path: Path) -> list[dict[str, Any]]:
         return [{k: _parse(v) for k, v in row.items()} for row in csv.DictReader(handle)]
 
 
+def weight_ratio_of(record: dict[str, Any]) -> float | None:
+    """The weight ratio a weighted-sum run recorded; None for the other methods and runs without one."""
+    ratio = record.get("weight_ratio")
+    return float(ratio) if record.get("method") == "weighted" and ratio not in (None, "") else None
+
+
 def select(records: Iterable[dict[str, Any]], **where: Any) -> list[dict[str, Any]]:
     """The records whose fields equal ``where`` (a tuple/list value: any of those)."""
     out = []

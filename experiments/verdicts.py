@@ -17,6 +17,7 @@ from typing import Any
 
 from experiments.claims import Claim, ClaimResult, CheckResult, RateResult
 from experiments.studies import DEFAULT_WEIGHT_RATIO, MONITOR_SETTINGS
+from experiments.table import weight_ratio_of
 
 CLAIMS_FILE = "claims.json"
 
@@ -27,8 +28,8 @@ def monitor_of(record: dict[str, Any]) -> str:
 
 def at_default_ratio(record: dict[str, Any]) -> bool:
     """Not a weighted run, or one at the default ratio."""
-    ratio = record.get("weight_ratio")
-    return record.get("method") != "weighted" or ratio in (None, "") or float(ratio) == DEFAULT_WEIGHT_RATIO
+    ratio = weight_ratio_of(record)
+    return ratio is None or ratio == DEFAULT_WEIGHT_RATIO
 
 
 def paper_cells(records: Sequence[dict[str, Any]], monitor: str) -> list[dict[str, Any]]:

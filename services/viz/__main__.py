@@ -106,7 +106,8 @@ def serve(node: Node, args: argparse.Namespace) -> int:
     elif options.save:
         node.log.info("the file %s is not cut into parts (--rotate-mb needs --save as the only sink)", options.save)
     viz = VizLogger(recording, queue_size=args.queue, after_log=rotation.after_log if rotation else None,
-                    wall_clock=node.config.clock == "real", max_rate_hz=args.max_rate_hz)  # the timeline's kind: the robot's clock, as the viz's
+                    wall_clock=node.config.clock == "real",  # the timeline's kind: the robot's clock, as the viz's
+                    max_rate_hz=args.max_rate_hz)  # fmt: skip
     viz.start()
     for model in DRAWN:
         node.subscribe(model, viz.submit)
