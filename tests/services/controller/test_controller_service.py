@@ -80,6 +80,19 @@ class FakeStack:
                 return cmd
         return None
 
+    def wait_accepted(self, model_cls: type, timeout_s: float = WAIT_S) -> bool:
+        """Wait until a controller heartbeat counts a ``model_cls`` message as accepted (an event, not a sleep)."""
+        key = self.node.key(model_cls)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                beat = self.heartbeats.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if beat.rx_ok.get(key, 0) >= 1:
+                return True
+        return False
+
     def close(self) -> None:
         self.node.close()
 
@@ -123,7 +136,7 @@ def test_controller_lockstep_holds_plans_and_swaps_predictions(stack):
     target = [-0.8, 0.3, 1.0]
     fake.pubs[TaskHierarchy].put(TaskHierarchy(stamp_ns=0, mission_id="m",
                                                levels=[{"kind": "ee_position", "target": target}]))  # fmt: skip
-    time.sleep(0.3)  # (in the stack it had a whole step to arrive)
+    assert fake.wait_accepted(TaskHierarchy), "the controller never took the hierarchy"  # (in the stack: a step)
     t1 = fake.tick(1)
     planned = fake.command_at(t1)
     assert planned is not None and planned.source == "sm2ith/ipopt/pred:tracks", planned

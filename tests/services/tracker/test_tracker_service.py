@@ -50,6 +50,12 @@ def nodes(free_port):
     router.close()
 
 
+def wait_until_routed(tracker_node: Node, feeder: Node) -> None:
+    """Both ways known to the router: the feeder's detections reach the tracker, its tracks the feeder."""
+    assert feeder.wait_for_subscribers(HumanDetections, 60), "the tracker's subscription never reached the router"
+    assert tracker_node.wait_for_subscribers(HumanTracks, 60), "the feeder's subscription never reached the router"
+
+
 def frame(stamp_ns: int, *positions) -> HumanDetections:
     return HumanDetections(stamp_ns=stamp_ns, detections=[Detection(position=list(p)) for p in positions])
 
@@ -59,8 +65,8 @@ def test_each_frame_gets_tracks_with_its_stamp_and_bad_frames_are_rejected(nodes
     service = TrackerService(tracker_node, TrackerConfig(confirm_hits=3), reset_after_s=0.15)
     tracks = Inbox()
     test_node.subscribe(HumanTracks, tracks)
-    pub = test_node.publisher(HumanDetections)
-    time.sleep(0.3)
+    pub = test_node.publisher(HumanDetections, reliable=True)  # a burst: Zenoh's DROP may lose some under load
+    wait_until_routed(tracker_node, test_node)
     caplog.set_level(logging.WARNING, logger="sm2ith.tracker")
     rng = np.random.default_rng(0)
     stamps = [n * FRAME_NS for n in range(1, 11)]
@@ -92,7 +98,7 @@ def test_tentative_tracks_on_request(nodes):
     tracks = Inbox()
     test_node.subscribe(HumanTracks, tracks)
     pub = test_node.publisher(HumanDetections)
-    time.sleep(0.3)
+    wait_until_routed(tracker_node, test_node)
     pub.put(frame(FRAME_NS, (1.0, 1.0), (-1.0, 2.0)))
     assert wait_for(lambda: len(tracks) == 1)
     assert sorted(t.status for t in tracks.items[0].tracks) == ["tentative", "tentative"]
