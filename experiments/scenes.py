@@ -102,12 +102,28 @@ def stretch_approach_mission(reaches: Sequence[tuple[str, str, Sequence[float], 
     return {"robot": "stretch3", "kind": "phases", "phases": phases}
 
 
-def pick_place_scene(robot: str, n: int) -> dict[str, Any] | None:
-    """The Fig. 6 scene with ``n`` people; for the Stretch 3 with a base-approach mission."""
-    if robot != "stretch3":
-        return None
-    reaches = [("pick", "picked", FIG6_HAT, {"object": "hat"}), ("place", "placed", FIG6_PLACE, list(FIG6_PLACE))]
-    return {"extends": stock(f"fig6_stretch_{n}h"), "mission": stretch_approach_mission(reaches)}
+#: Study B's people start to yield once a collision is this close in time (RVO2's time horizon, s; the stock
+#: scenes' 2 s). A person who yields before a collision enters the robot's 1 s plan (N dt) leaves no interaction
+#: to predict: with 2 s, 2 of 5 paired SM²ITH/CVMM runs of the Stretch with two people were the same run
+#: (docs/results/studies-2026-12-20/B), and the in-process crossing gave the same run for both models
+#: (``python -m experiments.interaction_probe``); within the horizon the two models' plans part.
+B_YIELD_HORIZON_S = 1.0
+
+
+def late_yielding(scene: dict[str, Any]) -> dict[str, Any]:
+    """``scene`` with Study B's people yielding within the robot's horizon (:data:`B_YIELD_HORIZON_S`)."""
+    world = dict(scene.get("world", {}))
+    world["crowd"] = dict(world.get("crowd", {}), time_horizon=B_YIELD_HORIZON_S)
+    return dict(scene, world=world)
+
+
+def pick_place_scene(robot: str, n: int) -> dict[str, Any]:
+    """The Fig. 6 scene with ``n`` people yielding late; for the Stretch 3 with a base-approach mission."""
+    scene = {"extends": stock(f"fig6_{ROBOT_SCENE[robot]}_{n}h")}
+    if robot == "stretch3":
+        reaches = [("pick", "picked", FIG6_HAT, {"object": "hat"}), ("place", "placed", FIG6_PLACE, list(FIG6_PLACE))]
+        scene["mission"] = stretch_approach_mission(reaches)
+    return late_yielding(scene)
 
 
 def random_targets_scene(robot: str, seed: int) -> dict[str, Any]:
@@ -116,13 +132,13 @@ def random_targets_scene(robot: str, seed: int) -> dict[str, Any]:
     scene = f"fig6_{ROBOT_SCENE[robot]}_random"
     draw_seed = 1000 + seed
     if robot != "stretch3":
-        return {"extends": stock(scene), "mission": {"seed": draw_seed}}
+        return late_yielding({"extends": stock(scene), "mission": {"seed": draw_seed}})
     data = yaml.safe_load(resolve_mission_file(f"random_pick_place_{robot}").read_text())
     preset = RandomPickPlacePreset.model_validate(data | {"seed": draw_seed})
     reaches = []
     for i, (pick, place) in enumerate(preset.draw(), start=1):
         reaches += [(f"pick_{i}", "picked", pick, pick), (f"place_{i}", "placed", place, place)]
-    return {"extends": stock(scene), "mission": stretch_approach_mission(reaches)}
+    return late_yielding({"extends": stock(scene), "mission": stretch_approach_mission(reaches)})
 
 
 #: The sweep's room (the Fig. 3 one): walkers start and end on its long walls (y = ±WALL_Y), so that

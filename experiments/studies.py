@@ -147,7 +147,7 @@ def study_b(preset: str) -> list[RunSpec]:
     for monitor in monitors_for(preset):
         for robot, n, method, seed in cells:
             data = pick_place_scene(robot, n)
-            scene = f"fig6_{ROBOT_SCENE[robot]}_{n}h" + ("_approach" if data else "")
+            scene = f"fig6_{ROBOT_SCENE[robot]}_{n}h" + ("_approach" if robot == "stretch3" else "") + "_late"
             runs.append(RunSpec("B", "pick_place", robot, n, method, seed, scene, max_humans=n, scene_data=data,
                                 monitor=monitor))  # fmt: skip
         for robot, seed in randoms:

@@ -9,7 +9,7 @@ import pytest
 
 from experiments.cli import main
 from experiments.runner import overrides_for, prepare
-from experiments.scenes import centre_standoff, random_crossers
+from experiments.scenes import B_YIELD_HORIZON_S, centre_standoff, random_crossers
 from experiments.studies import STUDIES, plan_runs
 from services.controller.service import level_weights
 from services.driver.scene import robot_section
@@ -58,6 +58,8 @@ def test_every_generated_scene_is_valid_and_has_its_people(preset, tmp_path):
         mission = mission_from_section(load_scene(scene)["mission"], scene=scene, robot=robot.name)
         assert robot.name == spec.robot
         assert sum(w.enabled for w in world.walkers.values()) == spec.n_h, spec.run_id
+        if spec.study == "B":  # people who yield within the robot's plan (experiments.scenes)
+            assert world.crowd.time_horizon == B_YIELD_HORIZON_S, spec.run_id
         assert mission.phases
         values = overrides_for(spec, scene, tmp_path, 7447)
         assert values["METHOD"] == spec.method and values["MAX_HUMANS"] == str(spec.max_humans)
