@@ -15,9 +15,12 @@ import numpy as np
 from experiments.claims import Check, Claim, RateCheck, render
 from experiments.metrics import ARRIVAL_M, PERSONAL_SPACE_M, RETREAT_MIN_M, SETTLE_M
 from experiments.plots import METHOD_LABELS, ROBOT_LABELS
+from experiments.scenes import B_YIELD_HORIZON_S
 from experiments.studies import STUDY_TITLES
 from experiments.table import STEP_COLUMNS, levels, select, values, weight_ratio_of
 from experiments.verdicts import CLAIMS_FILE, at_default_ratio, evaluate, monitor_of, verdict_table, write_claims
+from services.scene import load_scene
+from sm2ith.config import ControllerConfig, SafetyConfig
 
 ROBOTS = ("ridgeback_ur10", "stretch3")
 
@@ -395,6 +398,24 @@ DEFINITIONS = f"""- **success**: the mission ended with `done` (the sequencer's 
 """
 
 
+#: The controller's default plan (its horizon is what Study B's people are timed against).
+PLAN = ControllerConfig()
+
+
+def adversary_note(scene: str = "fig8_adversarial.yaml") -> str:
+    """Study C's person as the stock scene has them (read from the scene, so that the note cannot drift)."""
+    world = load_scene(scene)["world"]
+    person = world["walkers"]["adversary"]
+    standoff = world.get("crowd", {}).get("adversary_standoff", 0.0)
+    return (f"- The person (`deploy/scenes/{scene}`, an RVO2 *adversarial* walker) walks at the robot at "
+            f"{person['speed']:g} m/s and stops {standoff:g} m from its footprint, arm included "
+            f"(`crowd.adversary_standoff`; the plan keeps {SafetyConfig().human_margin:g} m), following when it "
+            f"backs off. They stay as long as the robot keeps backing away and move on once it has not for "
+            f"{person['leave_when_unyielding_s']:g} s (`leave_when_unyielding_s`), or at the latest "
+            f"{person['block_s']:g} s after first reaching it (`block_s`, the cap), walking off to the far wall. A "
+            f"robot that keeps retreating keeps the person on it; one that holds its ground sends them on.")
+
+
 def automatic_notes(study: str, records: list[dict[str, Any]]) -> list[str]:
     """What a reader must know to read this study's numbers (deviations from the paper's setup)."""
     notes = []
@@ -403,14 +424,14 @@ def automatic_notes(study: str, records: list[dict[str, Any]]) -> list[str]:
                      "the base goes to a standoff beside each pick/place point, top priority, while the EE reaches) "
                      "instead of the stock `pick_place_stretch3`, whose EE-only levels took 130 s to pick the hat and "
                      "timed out placing it in a probe run.")
+    if study == "B":
+        notes.append(f"- The people are the stock scenes' RVO2 walkers, but yield late: they start avoiding once a "
+                     f"collision is {B_YIELD_HORIZON_S:g} s away (`crowd.time_horizon`, "
+                     f"`experiments.scenes.B_YIELD_HORIZON_S`; the stock scenes' 2 s), i.e. within the robot's "
+                     f"{PLAN.N * PLAN.dt:g} s plan. People who yield earlier leave the robot no interaction to "
+                     f"predict: the two models' runs were then the same (`python -m experiments.interaction_probe`).")
     if study == "C":
-        notes.append("- The person (`deploy/scenes/fig8_adversarial.yaml`, an RVO2 *adversarial* walker) walks at the "
-                     "robot at 0.6 m/s - twice the Stretch 3's top speed - and stops 0.45 m from its footprint, arm "
-                     "included (`crowd.adversary_standoff`), following when it backs off; 6 s after first getting "
-                     "there (`block_s`) they give up and walk off to the far wall. The robot's plan keeps 0.54 m "
-                     "(`HUMAN_MARGIN`), so it must back away while the person presses. A person with standoff 0 "
-                     "would walk into the robot whatever it did (contact at a 0.6 m/s chase is unavoidable for a "
-                     "0.3 m/s robot); that is not a test of the controller.")
+        notes.append(adversary_note())
     if study == "C" and select(records, task="adversarial_passing"):
         notes.append("- `adversarial_passing` (beyond the paper): after blocking, the same person walks on past the "
                      "robot to its side of the room (`experiments.scenes.adversary_passing_scene`).")

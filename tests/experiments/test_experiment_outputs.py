@@ -6,8 +6,11 @@ import json
 import math
 
 import pytest
+import yaml
 
-from experiments.report import claims_a, claims_b
+from experiments.report import adversary_note, automatic_notes, claims_a, claims_b
+from experiments.scenes import B_YIELD_HORIZON_S
+from services.scene import SCENES_DIR
 from experiments.suite import finish_study, split_by_study, write_index
 from experiments.synthetic import synthetic_records
 from experiments.table import read_csv, select, values, write_csv
@@ -169,3 +172,14 @@ def test_identical_paired_runs_are_counted_per_scene_seed_and_monitor():
                run("weighted", 0, 30.0, 0.50, weight_ratio=3.0)]  # not the default ratio: not a pair
     assert identical_pairs(records, "cvmm") == (1, 3)
     assert identical_pairs(records, "weighted") == (0, 0)
+
+
+def test_study_notes_describe_the_scenes_as_they_are(tmp_path):
+    scene = tmp_path / "adversary.yaml"
+    scene.write_text(yaml.safe_dump({"extends": str(SCENES_DIR / "fig8_adversarial.yaml"), "world": {
+        "crowd": {"adversary_standoff": 0.35}, "walkers": {"adversary": {"leave_when_unyielding_s": 4.0}}}}))
+    note = adversary_note(str(scene))
+    assert "stops 0.35 m from its footprint" in note and "has not for 4 s" in note and "30 s after" in note
+    assert "stops 0.2 m from its footprint" in adversary_note()  # the stock scene
+    (b_note,) = [n for n in automatic_notes("B", []) if "yield late" in n]
+    assert f"once a collision is {B_YIELD_HORIZON_S:g} s away" in b_note and "within the robot's 1 s plan" in b_note
