@@ -1,7 +1,8 @@
 """Does SM2ITH behave as the paper's method? The in-process closed loop among people who react (RVO2).
 
     python -m bench.fidelity [--quick] [--robots ridgeback_ur10 stretch3] [--humans 2 4] [--seeds 0 1 2 3 4]
-                             [--methods sm2ith cvmm react] [--backend sqp] [--cv-guard STAGES] [--out runs/bench]
+                             [--methods sm2ith cvmm react] [--backend sqp] [--cv-guard STAGES]
+                             [--walker-horizon S] [--out runs/bench]
 
 The robot crosses the room on a straight base path with its arm held (base task above the EE task) while
 people cross that path, timed to meet it, from alternating sides. They are RVO2 agents (``pyrvo``, through
@@ -41,6 +42,8 @@ ROBOTS = ("ridgeback_ur10", "stretch3")
 METHODS = ("sm2ith", "cvmm", "react")
 IDENTICAL_M = 0.01
 CROWD_DT = 0.01
+#: How far ahead the people look for collisions by default, s: the world service's (CrowdConfig.time_horizon).
+WALKER_HORIZON_S = 2.0
 @dataclass(frozen=True)
 class Scene:
     robot: str
@@ -121,10 +124,12 @@ def intended_velocity(spec, position: np.ndarray, t: float) -> np.ndarray:
     return spec.speed * offset / dist
 
 
-def run_scene(ctrl: Controller, scene: Scene, goal_tolerance: float = 0.15, desired: str = "measured") -> FidelityRun:
+def run_scene(ctrl: Controller, scene: Scene, goal_tolerance: float = 0.15, desired: str = "measured",
+              walker_horizon_s: float = WALKER_HORIZON_S) -> FidelityRun:
     """The closed loop of one scene: controller at its dt, people and contacts every 10 ms. ``desired``: the
     people's desired velocity in the ORCA model (eq. 4a), ``measured`` (the paper's example: the latest
-    measured velocity) or ``intent`` (each walker's velocity toward its waypoint: an oracle of intent)."""
+    measured velocity) or ``intent`` (each walker's velocity toward its waypoint: an oracle of intent).
+    ``walker_horizon_s``: how far ahead the people look for collisions (RVO2's time horizon)."""
     from services.world.crowd import Crowd, CrowdConfig
     from services.world.robot_base import BaseDisc, Footprint
 
@@ -133,7 +138,7 @@ def run_scene(ctrl: Controller, scene: Scene, goal_tolerance: float = 0.15, desi
     disc = BaseDisc.of(robot)
     footprint = Footprint.of(robot, disc)
     crowd = Crowd(list(scene.walkers), robot_radius=disc.radius, footprint_radii=footprint.radii,
-                  config=CrowdConfig(dt=CROWD_DT, seed=scene.seed))
+                  config=CrowdConfig(dt=CROWD_DT, seed=scene.seed, time_horizon=walker_horizon_s))
     q0 = np.asarray(robot.home_q, dtype=float).copy()
     q0[:3] = 0.0
     x = np.concatenate([q0, np.zeros(robot.nv)])
@@ -271,7 +276,7 @@ def format_summary(summary: dict) -> str:
 
 
 def run_all(robot_names, humans, seeds, methods, backend: str, cv_guard: int | None, progress=None,
-            desired: str = "measured") -> list[FidelityRun]:
+            desired: str = "measured", walker_horizon_s: float = WALKER_HORIZON_S) -> list[FidelityRun]:
     import robots
 
     runs: list[FidelityRun] = []
@@ -283,7 +288,7 @@ def run_all(robot_names, humans, seeds, methods, backend: str, cv_guard: int | N
                 scene = crossing_scene(robot, n, seed)
                 by_method = {}
                 for m in methods:
-                    by_method[m] = run_scene(controllers[m], scene, desired=desired)
+                    by_method[m] = run_scene(controllers[m], scene, desired=desired, walker_horizon_s=walker_horizon_s)
                     if progress is not None:
                         progress(by_method[m])
                 ref = by_method.get("cvmm")
@@ -306,12 +311,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--desired", choices=("measured", "intent"), default="measured",
                     help="the people's desired velocity in the ORCA model: measured (default, the paper's example) "
                          "or intent (each walker's velocity toward its waypoint, an oracle)")
+    ap.add_argument("--walker-horizon", type=float, default=WALKER_HORIZON_S, metavar="S",
+                    help=f"how far ahead the people start to yield, s (RVO2's time horizon; default "
+                         f"{WALKER_HORIZON_S:g}, the world's; Study B's people: experiments.scenes.B_YIELD_HORIZON_S)")
     ap.add_argument("--quick", action="store_true", help="one seed, 2 people (a smoke run)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
     args = ap.parse_args(argv)
     if args.quick:
         args.seeds, args.humans = args.seeds[:1], [2]
     guard = None if args.cv_guard < 0 else args.cv_guard
+    if not args.walker_horizon > 0:
+        ap.error(f"--walker-horizon must be > 0 s, got {args.walker_horizon}")
     from tqdm import tqdm
 
     total = len(args.robots) * len(args.humans) * len(args.seeds) * len(args.methods)
@@ -323,14 +333,18 @@ def main(argv: list[str] | None = None) -> int:
         bar.update(1)
 
     t0 = time.time()
-    runs = run_all(args.robots, args.humans, args.seeds, args.methods, args.backend, guard, progress, args.desired)
+    runs = run_all(args.robots, args.humans, args.seeds, args.methods, args.backend, guard, progress, args.desired,
+                   args.walker_horizon)
     bar.close()
     summary = summarize(runs)
     print(format_summary(summary))
     args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / ("fidelity.json" if args.desired == "measured" and guard == 0 else
-                       f"fidelity-{args.desired}-guard{'auto' if guard is None else guard}.json")
-    payload = {"backend": args.backend, "cv_guard": guard, "desired": args.desired, "wall_s": round(time.time() - t0, 1),
+    stem = ("fidelity" if args.desired == "measured" and guard == 0 else
+            f"fidelity-{args.desired}-guard{'auto' if guard is None else guard}")
+    horizon = "" if args.walker_horizon == WALKER_HORIZON_S else f"-horizon{args.walker_horizon:g}"
+    path = args.out / f"{stem}{horizon}.json"
+    payload = {"backend": args.backend, "cv_guard": guard, "desired": args.desired,
+               "walker_horizon_s": args.walker_horizon, "wall_s": round(time.time() - t0, 1),
                "summary": summary,
                "runs": [{k: v for k, v in asdict(r).items() if k != "base_xy"} for r in runs]}
     path.write_text(json.dumps(payload, indent=1))

@@ -429,7 +429,8 @@ def automatic_notes(study: str, records: list[dict[str, Any]]) -> list[str]:
                      f"collision is {B_YIELD_HORIZON_S:g} s away (`crowd.time_horizon`, "
                      f"`experiments.scenes.B_YIELD_HORIZON_S`; the stock scenes' 2 s), i.e. within the robot's "
                      f"{PLAN.N * PLAN.dt:g} s plan. People who yield earlier leave the robot no interaction to "
-                     f"predict: the two models' runs were then the same (`python -m experiments.interaction_probe`).")
+                     f"predict: the two models' runs were then the same (in process: `python -m bench.fidelity "
+                     f"--walker-horizon S`).")
     if study == "C":
         notes.append(adversary_note())
     if study == "C" and select(records, task="adversarial_passing"):

@@ -105,8 +105,8 @@ def stretch_approach_mission(reaches: Sequence[tuple[str, str, Sequence[float], 
 #: Study B's people start to yield once a collision is this close in time (RVO2's time horizon, s; the stock
 #: scenes' 2 s). A person who yields before a collision enters the robot's 1 s plan (N dt) leaves no interaction
 #: to predict: with 2 s, 2 of 5 paired SM²ITH/CVMM runs of the Stretch with two people were the same run
-#: (docs/results/studies-2026-12-20/B), and the in-process crossing gave the same run for both models
-#: (``python -m experiments.interaction_probe``); within the horizon the two models' plans part.
+#: (docs/results/studies-2026-12-20/B); in process, ``python -m bench.fidelity --walker-horizon S`` measures
+#: the same: within the horizon the two models' plans part.
 B_YIELD_HORIZON_S = 1.0
 
 

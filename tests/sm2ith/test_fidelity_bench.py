@@ -41,6 +41,7 @@ def test_quick_preset_runs_the_closed_loop_and_writes_every_field(tmp_path):
     data = json.loads((tmp_path / "fidelity.json").read_text())
     runs = data["runs"]
     assert {r["method"] for r in runs} == {"sm2ith", "cvmm"} and data["cv_guard"] == 0
+    assert data["walker_horizon_s"] == bf.WALKER_HORIZON_S
     for r in runs:
         for key in ("robot", "method", "seed", "nav_time_s", "path_deviation_m", "min_human_distance_m",
                     "time_in_intimate_space_s", "collisions", "steps", "identical_to_cvmm"):
@@ -52,3 +53,11 @@ def test_quick_preset_runs_the_closed_loop_and_writes_every_field(tmp_path):
     assert isinstance(sm2ith["identical_to_cvmm"], bool)
     assert next(r for r in runs if r["method"] == "cvmm")["prediction_shift_m"] == 0.0
     assert "stretch3/sm2ith" in data["summary"]
+
+
+def test_the_people_look_as_far_ahead_as_the_worlds_unless_asked():
+    from services.world.crowd import CrowdConfig
+
+    assert bf.WALKER_HORIZON_S == CrowdConfig().time_horizon
+    with pytest.raises(SystemExit):
+        bf.main(["--walker-horizon", "0"])
