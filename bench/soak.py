@@ -60,12 +60,13 @@ WALKERS = {
 
 # ---------------------------------------------------------------------------------------------- the scene
 def write_patrol_scene(folder: Path, legs: int, walkers: dict[str, dict] | None = None,
-                       base_scene: str = "fig6_ridgeback_2h.yaml") -> Path:  # fmt: skip
+                       base_scene: str = "fig6_ridgeback_2h.yaml", leg_timeout_s: float = 60.0) -> Path:  # fmt: skip
     """A scene file in ``folder``: ``base_scene`` with ``walkers`` and a mission of ``legs`` patrol legs
-    (one ``base_line`` level each, between the :data:`PATROL` goals; the last leg's event is ``done``)."""
+    (one ``base_line`` level each, between the :data:`PATROL` goals; the last leg's event is ``done``; a leg
+    fails the mission after ``leg_timeout_s`` of simulated time)."""
     if legs < 1:
         raise ValueError(f"legs must be >= 1, got {legs}")
-    phases = [{"name": f"leg_{i}", "event": "done" if i == legs else "task_switched", "timeout_s": 60,
+    phases = [{"name": f"leg_{i}", "event": "done" if i == legs else "task_switched", "timeout_s": leg_timeout_s,
                "hold_s": 0.3, "complete_when": {"patrol": 0.15},
                "levels": [{"kind": "base_line", "name": "patrol", "start": "here", "goal": PATROL[i % 2],
                            "cruise_speed": 0.8}]}

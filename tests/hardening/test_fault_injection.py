@@ -61,6 +61,12 @@ WATCHDOG_S, STOP_WITHIN_S = 0.3, 0.5
 #: within 0.5 s of the last command), the router's (everything is cut, the sim driver's clock too).
 COMMAND_PATH = ("controller", "router")
 FAULTS = ("kill", "stop", "restart")
+#: The services the first run faults, in turn.
+CONTROL_CHAIN = ("controller", "predictor", "tracker", "driver", "router")
+#: A patrol leg's timeout (simulated s = wall s in real time): every fault of a run may fall into one leg, each
+#: taking up to RECOVERY_S to recover (at a load of ~8 here the controller came back after 29 and 64 s, and the
+#: stock 60 s leg failed the mission while the predictor's faults were still to come).
+LEG_TIMEOUT_S = 60.0 + len(CONTROL_CHAIN) * len(FAULTS) * RECOVERY_S
 #: The driver's log line for a watchdog stop (services/driver/service.py logs every safety transition).
 DRIVER_STOP_LOG = re.compile(r"safety \w+ -> (?P<state>stopping|stopped): no fresh command for (?P<age>[0-9.]+) s")
 OBSERVED = [RobotCommand, RobotState, SafetyStatus, WorldGroundTruth, StaticObstacles, MissionEvent, HumanTracks,
@@ -69,8 +75,10 @@ OBSERVED = [RobotCommand, RobotState, SafetyStatus, WorldGroundTruth, StaticObst
 
 def patrol_scene(folder: Path, legs: int) -> str:
     """fig6_ridgeback_1h, the robot patrolling ``legs`` legs along y = 0.5, one person pacing along y = -1.3
-    (one task level: the cheapest solves, so that the real-time loop keeps up on a loaded machine)."""
-    return str(write_patrol_scene(folder, legs, walkers={"h1": WALKERS["h1"]}, base_scene="fig6_ridgeback_1h.yaml"))
+    (one task level: the cheapest solves, so that the real-time loop keeps up on a loaded machine). A leg may
+    last as long as its faults' recoveries may (:data:`LEG_TIMEOUT_S`)."""
+    return str(write_patrol_scene(folder, legs, walkers={"h1": WALKERS["h1"]}, base_scene="fig6_ridgeback_1h.yaml",
+                                  leg_timeout_s=LEG_TIMEOUT_S))  # fmt: skip
 
 
 @dataclass
@@ -295,7 +303,7 @@ def check_no_collision(run: FaultRun, stack) -> SafetyLog:
 def test_faults_on_the_control_chain_stop_the_robot_and_the_mission_still_completes(tmp_path):
     started = time.monotonic()
     with patrol_under_faults(tmp_path, legs=7) as (run_dir, stack, run):
-        for name in ("controller", "predictor", "tracker", "driver", "router"):
+        for name in CONTROL_CHAIN:
             for kind in FAULTS:
                 run.inject(name, kind)
         faults_done = time.monotonic()
