@@ -80,21 +80,35 @@ class FakeStack:
                 return cmd
         return None
 
-    def wait_accepted(self, model_cls: type, timeout_s: float = WAIT_S) -> bool:
-        """Wait until a controller heartbeat counts a ``model_cls`` message as accepted (an event, not a sleep)."""
-        key = self.node.key(model_cls)
+    def heartbeat_where(self, predicate, timeout_s: float = WAIT_S) -> ServiceHeartbeat | None:
+        """The first controller heartbeat from now on for which ``predicate`` holds (None on timeout)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             try:
                 beat = self.heartbeats.get(timeout=0.1)
             except queue.Empty:
                 continue
-            if beat.rx_ok.get(key, 0) >= 1:
-                return True
-        return False
+            if predicate(beat):
+                return beat
+        return None
+
+    def wait_accepted(self, model_cls: type, timeout_s: float = WAIT_S) -> bool:
+        """Wait until a controller heartbeat counts a ``model_cls`` message as accepted (an event, not a sleep)."""
+        key = self.node.key(model_cls)
+        return self.heartbeat_where(lambda beat: beat.rx_ok.get(key, 0) >= 1, timeout_s) is not None
 
     def close(self) -> None:
         self.node.close()
+
+
+def wait_gone(node: Node, service: str, timeout_s: float = WAIT_S) -> bool:
+    """Wait until ``node`` no longer sees ``service``'s liveliness token."""
+    deadline = time.monotonic() + timeout_s
+    while service in node.alive_services():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 @pytest.fixture
@@ -127,10 +141,10 @@ def test_controller_lockstep_holds_plans_and_swaps_predictions(stack):
     fake.resend()
     again = fake.command_at(0, 10)
     assert again is not None and again.model_dump(exclude={"seq"}) == hold.model_dump(exclude={"seq"})
-    time.sleep(0.5)
-    while not fake.heartbeats.empty():
-        beat = fake.heartbeats.get()
-    assert "step 1," in beat.detail, beat.detail
+    while not fake.heartbeats.empty():  # heartbeats from before the repeat was answered
+        fake.heartbeats.get()
+    beat = fake.heartbeat_where(lambda hb: True)  # the next one: one step done, the repeat not counted as one
+    assert beat is not None and "step 1," in beat.detail, beat
 
     # a hierarchy (the sequencer's answer to the state at t_0); no predictor alive: constant velocity
     target = [-0.8, 0.3, 1.0]
@@ -150,7 +164,8 @@ def test_controller_lockstep_holds_plans_and_swaps_predictions(stack):
     # a predictor appears: its desired velocities are used (it answers the tracks of t_2)
     predictor = Node(make_config("predictor", endpoint, robot_id=rid), handle_signals=False)
     pred_pub = predictor.publisher(HumanPredictions, reliable=True)
-    time.sleep(0.3)
+    assert predictor.wait_for_subscribers(HumanPredictions, WAIT_S), "the controller's subscription never arrived"
+    assert fake.node.wait_for_services(["predictor"], WAIT_S)  # its liveliness token is out
     t2 = 2 * NS // 10
     pred_pub.put(HumanPredictions(stamp_ns=t2, model="orca", dt=0.1, horizon=1, predictions=[
         HumanPrediction(track_id=4, desired_velocity=[0.0, 0.0], trajectory=[[0.0, 1.5], [0.0, 1.5]])]))
@@ -159,7 +174,7 @@ def test_controller_lockstep_holds_plans_and_swaps_predictions(stack):
     assert with_predictor is not None and with_predictor.source == "sm2ith/ipopt/pred:orca"
     # it disappears: back to the tracks, without waiting for predictions that will not come
     predictor.close()
-    time.sleep(0.3)
+    assert wait_gone(fake.node, "predictor"), "the predictor's liveliness token never went"
     t3 = fake.tick(3)
     started = time.monotonic()
     without = fake.command_at(t3)
