@@ -104,9 +104,9 @@ def stretch_approach_mission(reaches: Sequence[tuple[str, str, Sequence[float], 
 
 #: Study B's people start to yield once a collision is this close in time (RVO2's time horizon, s; the stock
 #: scenes' 2 s). A person who yields before a collision enters the robot's 1 s plan (N dt) leaves no interaction
-#: to predict: with 2 s, 2 of 5 paired SM²ITH/CVMM runs of the Stretch with two people were the same run
-#: (docs/results/studies-2026-12-20/B); in process, ``python -m bench.fidelity --walker-horizon S`` measures
-#: the same: within the horizon the two models' plans part.
+#: to predict: with 2 s, 2 of 5 paired SM²ITH/CVMM runs of the Stretch with two people were the same run and the
+#: methods' medians were 75.7/75.9 s (docs/results/studies-2026-12-20/B); with 1 s, none of 5 was, 75.7/84.9 s
+#: (docs/results/studies-2026-12-20/B-late-yield). In process: ``python -m bench.fidelity --walker-horizon S``.
 B_YIELD_HORIZON_S = 1.0
 
 
