@@ -88,8 +88,9 @@ A5_NOTE = ("What binds: the hierarchy is strict within each plan, not over the c
 #: driver's separation monitor keeps people out of the intimate space.
 PROXEMICS = ("time_in_intimate_space_s", "time_in_personal_space_s")
 PROXEMICS_NOTE = (f"`time_in_personal_space_s` (a person's centre within {PERSONAL_SPACE_M} m of the robot's body) is "
-                  "not in the paper: the driver's speed-and-separation monitor stops approaches closer than ~0.5 m, "
-                  "so the 0.45 m intimate space is rarely entered and its time is often 0 for every method.")
+                  "not in the paper. The 0.45 m intimate space is rarely entered, so its time is often 0 for every "
+                  "method: with the monitor on, the driver's speed-and-separation monitor stops approaches closer "
+                  "than ~0.5 m; with it off, the simulated people keep their own personal space.")
 
 
 def claims_b(records: list[dict[str, Any]]) -> list[Claim]:
