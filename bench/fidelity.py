@@ -44,6 +44,8 @@ IDENTICAL_M = 0.01
 CROWD_DT = 0.01
 #: How far ahead the people look for collisions by default, s: the world service's (CrowdConfig.time_horizon).
 WALKER_HORIZON_S = 2.0
+
+
 @dataclass(frozen=True)
 class Scene:
     robot: str

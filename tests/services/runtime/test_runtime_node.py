@@ -234,3 +234,12 @@ def test_close_is_idempotent_and_closes_the_session(make_node):
     node.close()
     node.close()
     assert node.session.is_closed() and node.stopped
+
+
+def test_a_node_waits_for_its_publishers_of_a_model_to_know_a_subscriber(make_node):
+    talker, listener = make_node("talker"), make_node("listener")
+    assert not talker.wait_for_subscribers(RobotState, 0.05)  # no publisher of it: nothing to wait for
+    talker.publisher(RobotState)
+    assert not talker.wait_for_subscribers(RobotState, 0.2)  # nobody subscribes yet
+    listener.subscribe(RobotState, Inbox())
+    assert talker.wait_for_subscribers(RobotState, 30)
