@@ -234,13 +234,11 @@ class Node:
 
     def wait_for_subscribers(self, model_cls: type[Message], timeout_s: float) -> bool:
         """Wait (real time) until each of this node's publishers of ``model_cls`` knows a subscriber (Zenoh
-        matching status, so the router routes what is put next); False on timeout, stop or no such publisher."""
+        matching status, so the router routes what is put next: TypedPublisher.wait_for_subscribers); False on
+        timeout or when the node has no such publisher."""
         publishers = [p for p in self._publishers if p.model is model_cls]
         deadline = time.monotonic() + timeout_s
-        while not (publishers and all(p.has_subscribers for p in publishers)):
-            if time.monotonic() >= deadline or self.stop_event.wait(0.005):
-                return False
-        return True
+        return bool(publishers) and all(p.wait_for_subscribers(deadline - time.monotonic()) for p in publishers)
 
     # ------------------------------------------------------------- heartbeat
     @property

@@ -10,11 +10,11 @@ import yaml
 
 from experiments.report import adversary_note, automatic_notes, claims_a, claims_b
 from experiments.scenes import B_YIELD_HORIZON_S
-from services.scene import SCENES_DIR
 from experiments.suite import finish_study, split_by_study, write_index
 from experiments.synthetic import synthetic_records
 from experiments.table import read_csv, select, values, write_csv
 from experiments.verdicts import evaluate
+from services.scene import SCENES_DIR
 
 
 def test_csv_round_trip_keeps_types_and_missing_values(tmp_path):

@@ -20,6 +20,7 @@ from schemas import (
 from schemas.humans import HumanPrediction, Track
 from services.runtime import Node
 from tests.services.driver.driver_helpers import spawn_service, stop_process
+from tests.testkit import wait_for
 
 ROBOT = robots.get_robot("ridgeback_ur10")
 NS = 1_000_000_000
@@ -101,16 +102,6 @@ class FakeStack:
         self.node.close()
 
 
-def wait_gone(node: Node, service: str, timeout_s: float = WAIT_S) -> bool:
-    """Wait until ``node`` no longer sees ``service``'s liveliness token."""
-    deadline = time.monotonic() + timeout_s
-    while service in node.alive_services():
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.01)
-    return True
-
-
 @pytest.fixture
 def stack(router_process, client_config):
     _, endpoint = router_process()
@@ -174,7 +165,7 @@ def test_controller_lockstep_holds_plans_and_swaps_predictions(stack):
     assert with_predictor is not None and with_predictor.source == "sm2ith/ipopt/pred:orca"
     # it disappears: back to the tracks, without waiting for predictions that will not come
     predictor.close()
-    assert wait_gone(fake.node, "predictor"), "the predictor's liveliness token never went"
+    assert wait_for(lambda: "predictor" not in fake.node.alive_services(), WAIT_S), "its liveliness token stayed"
     t3 = fake.tick(3)
     started = time.monotonic()
     without = fake.command_at(t3)
